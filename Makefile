@@ -2,14 +2,14 @@
 # Both do all the set-up first (tools/setup_env.sh, idempotent).
 VENV := .venv
 PY := $(VENV)/bin/python
-OUT ?= results
+OUT ?= out/demo
 
 .PHONY: setup demo test certify
 setup:
 	@bash tools/setup_env.sh
 
 demo: setup
-	$(PY) -m thrust_nmpc.scenarios 1 --out $(OUT)
+	$(VENV)/bin/thrust-nmpc run 1 --out $(OUT)
 
 certify: setup
 	$(VENV)/bin/thrust-nmpc certify scenarios/table_iii_nmpc_t.toml

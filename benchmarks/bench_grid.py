@@ -13,9 +13,8 @@ import time
 import numpy as np
 
 from thrust_nmpc.certificates import ControllerSpec, certify
-from thrust_nmpc.local_controller import FeedbackGains
-from thrust_nmpc.tuning import FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, gamma2_mesh, grid_search
-from thrust_nmpc.vehicle import Vehicle
+from thrust_nmpc.certificates.tuning import FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, gamma2_mesh, grid_search
+from thrust_nmpc.model import FeedbackGains, Vehicle
 
 
 def best_of(f, n=7):

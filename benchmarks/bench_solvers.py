@@ -28,10 +28,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from casadi_reference import CasadiReference  # noqa: E402
 
-import thrust_nmpc  # noqa: E402,F401
-from thrust_nmpc.closed_loop import RunOptions, run_closed_loop  # noqa: E402
-from thrust_nmpc.dynamics import step  # noqa: E402
-from thrust_nmpc.scenarios import load_scenario, scenario_path  # noqa: E402
+from thrust_nmpc.io import load_scenario, scenario_path  # noqa: E402
+from thrust_nmpc.model import step  # noqa: E402
+from thrust_nmpc.simulation import RunOptions, run_closed_loop  # noqa: E402
 
 PATHS = [
     ("rebuild", dict(mode="rebuild", solver="cyipopt"), "ipopt"),
@@ -69,15 +68,16 @@ def stats(ts):
 
 def profile(sc):
     """Where a step goes, per path (second half of a run, warm)."""
-    from thrust_nmpc.formulations import NMPCProblem, build_model
-    from thrust_nmpc.persistent import PersistentNLP
+    from thrust_nmpc.nmpc import NMPCProblem, build_model
+    from thrust_nmpc.nmpc.backends.pynumero import PynumeroBackend
+    from thrust_nmpc.nmpc.defaults import IPOPT_COLD, ipopt_options
     import pyomo.environ as pyo
     from pyomo.contrib.pynumero.interfaces.pyomo_nlp import PyomoNLP
     out = {}
     pr = NMPCProblem(sc.design)
     # rebuild: model construction, NL write + ASL load (PyomoNLP), the rest of the SolverFactory call
     tb, tn, tsolve = [], [], []
-    opt = pyo.SolverFactory("cyipopt", options={"tol": 1e-9, "print_level": 0, "sb": "yes", "bound_relax_factor": 0.0})
+    opt = pyo.SolverFactory("cyipopt", options=ipopt_options(False))
     for _ in range(5):
         t0 = time.perf_counter(); m = build_model(pr, sc.x0, 0.0); t1 = time.perf_counter()
         PyomoNLP(m); t2 = time.perf_counter()
@@ -88,7 +88,7 @@ def profile(sc):
                       "IPOPT incl. callbacks (SolverFactory)": ipopt_wall,
                       "rest of SolverFactory.solve (load results)": max(0.0, np.median(tsolve) - ipopt_wall)}
     # persistent: callbacks vs IPOPT proper
-    fast = PersistentNLP(pr)
+    fast = PynumeroBackend(pr)
     cb = fast.cb
     acc = {"t": 0.0}
 
@@ -99,22 +99,22 @@ def profile(sc):
     for name in ("objective", "gradient", "constraints", "jacobian", "hessian"):
         setattr(cb, name, timed(getattr(cb, name)))
     import cyipopt
-    from thrust_nmpc.persistent import COLD_OPTIONS
     fast.prob = cyipopt.Problem(n=fast.n, m=fast.m, problem_obj=cb, lb=fast.xl, ub=fast.xu, cl=fast.gl, cu=fast.gu)
-    for k_, v_ in {**fast.options, **COLD_OPTIONS}.items():
+    for k_, v_ in {**fast.options, **IPOPT_COLD}.items():
         fast.prob.add_option(k_, v_)
+    fast.reset()
     x = sc.x0.copy()
     tot, cbt, ipt = [], [], []
     for k in range(20):
         acc["t"] = 0.0
-        t0 = time.perf_counter(); r = fast.solve(x); t1 = time.perf_counter()
+        t0 = time.perf_counter(); r = fast.solve(x, 0.0); t1 = time.perf_counter()
         if k >= 5:
             tot.append(t1 - t0); cbt.append(acc["t"]); ipt.append(r.solve_s - acc["t"])
         x = step(x, r.u[0], 0.0, sc.design.spec.vehicle)
     out["persistent"] = {"Python callbacks (ASL evaluations)": np.median(cbt), "IPOPT proper": np.median(ipt),
                          "measurement, warm start, result": np.median(tot) - np.median(cbt) - np.median(ipt)}
     # compiled: parameter write vs CasADi call
-    from thrust_nmpc.solvers import NMPCSolver
+    from thrust_nmpc.nmpc import NMPCSolver
     for name in ("casadi_ipopt", "casadi_fatrop"):
         s_ = NMPCSolver(pr, name, mode="persistent")
         x = sc.x0.copy()
@@ -122,7 +122,7 @@ def profile(sc):
         for k in range(20):
             r = s_.solve(x)
             if k >= 5:
-                bt.append(r.build_s); st_.append(r.solve_s)
+                bt.append(r.prepare_s); st_.append(r.solve_s)
             x = step(x, r.u[0], 0.0, sc.design.spec.vehicle)
         out[f"compiled {name}"] = {"parameter write": np.median(bt), "CasADi solver call incl. warm start": np.median(st_)}
     return out
@@ -137,7 +137,7 @@ def main(argv=None):
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:                       # persistent path only, JSON on stdout (run under LD_PRELOAD)
-        from thrust_nmpc.ipopt_library import ensure_ipopt_library, loaded_ipopt
+        from thrust_nmpc.nmpc.ipopt_library import ensure_ipopt_library, loaded_ipopt
         ensure_ipopt_library()
         import json
         out = {}
@@ -145,7 +145,7 @@ def main(argv=None):
             sc, _ = load_scenario(scenario_path(key))
             best = None
             for _ in range(a.repeat):
-                r = run_closed_loop(sc, options=RunOptions(steps=a.steps, mode="persistent"))
+                r = run_closed_loop(sc.with_settings(mode="persistent"), options=RunOptions(steps=a.steps))
                 L = r.log.iloc[:-1]
                 cand = {"stats": stats(L["total_s"]), "iters": float(L["iterations"].median()), "setup": r.setup_s,
                         "states": r.states.tolist(), "ipopt": loaded_ipopt()}
@@ -183,7 +183,7 @@ def main(argv=None):
         rows, ref_states = {}, None
         for rep in range(a.repeat):                  # interleaved repetitions, best median kept
             for name, kw, solver in PATHS:
-                r = run_closed_loop(sc, options=RunOptions(steps=a.steps, **kw))
+                r = run_closed_loop(sc.with_settings(**kw), options=RunOptions(steps=a.steps))
                 L = r.log.iloc[:-1]
                 cand = (stats(L["total_s"]), float(L["iterations"].median()), r.setup_s, solver, r.states)
                 if name not in rows or cand[0][0] < rows[name][0][0]:

@@ -29,7 +29,7 @@ import json, re, sys, os, tempfile, time
 import numpy as np
 sys.path.insert(0, "benchmarks")
 which, key, order, reps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
-from thrust_nmpc.scenarios import load_scenario, scenario_path
+from thrust_nmpc.io import load_scenario, scenario_path
 sc, _ = load_scenario(scenario_path(key))
 d = sc.design; s = d.spec
 out = tempfile.mktemp(suffix=".txt")
@@ -42,10 +42,10 @@ keys = ["OverallAlgorithm", "PDSystemSolverTotal", "LinearSystemSymbolicFactoriz
 acc = {k: 0.0 for k in keys}; wall = 0.0; iters = 0
 for r in range(reps):
     if which == "cyipopt":
-        from thrust_nmpc.formulations import NMPCProblem
-        from thrust_nmpc.persistent import PersistentNLP, PERSISTENT_OPTIONS
-        nlp = PersistentNLP(NMPCProblem(d), {**opts, "warm_start_init_point": "no"})
-        t0 = time.perf_counter(); res = nlp.solve(sc.x0); wall += time.perf_counter() - t0; iters = res.iterations
+        from thrust_nmpc.nmpc import NMPCProblem
+        from thrust_nmpc.nmpc.backends.pynumero import PynumeroBackend
+        nlp = PynumeroBackend(NMPCProblem(d), "cyipopt", {**opts, "warm_start_init_point": "no"})
+        t0 = time.perf_counter(); res = nlp.solve(sc.x0, 0.0); wall += time.perf_counter() - t0; iters = res.iterations
     else:
         import casadi
         from casadi_reference import CasadiReference

@@ -13,19 +13,19 @@ def root():
 
 @pytest.fixture(scope="session")
 def vehicle():
-    from thrust_nmpc.vehicle import load_vehicle
+    from thrust_nmpc.io import load_vehicle
     return load_vehicle(ROOT / "models" / "crazyflie2.toml")
 
 
 @pytest.fixture(scope="session")
 def table_iv():
     from thrust_nmpc.certificates import design
-    from thrust_nmpc.config import load_spec
+    from thrust_nmpc.io import load_spec
     return design(load_spec(SCEN / "table_iv_u_nmpc.toml"))
 
 
 @pytest.fixture(scope="session")
 def table_iii():
     from thrust_nmpc.certificates import design
-    from thrust_nmpc.config import load_spec
+    from thrust_nmpc.io import load_spec
     return design(load_spec(SCEN / "table_iii_nmpc_t.toml"))

@@ -1,18 +1,15 @@
 """The numerical audit, and its statements as property tests over X_f and ψ."""
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from thrust_nmpc.audit import audit_design, audit_margins
-from thrust_nmpc.certificates import design
-from thrust_nmpc.config import load_spec
-from thrust_nmpc.ellipsoid import Ellipsoid
+from thrust_nmpc.certificates import Ellipsoid, audit_design, audit_margins, design
+from thrust_nmpc.io import load_spec
 
 
 def _state_in(design_, direction, radius):
     d = np.asarray(direction, float)
-    if np.linalg.norm(d) < 1e-6:
-        d = np.ones(6)
+    assume(np.linalg.norm(d) > 1e-6)
     d /= np.linalg.norm(d)
     L = np.linalg.cholesky(design_.P)
     return np.sqrt(design_.delta) * radius * np.linalg.solve(L.T, d)

@@ -7,9 +7,9 @@ import pytest
 from thrust_nmpc.certificates import (ControllerSpec, check_saturation_limits, design, horizon_bound,
                                       largest_equal_saturation, lyapunov_P, procedure_1, procedure_2,
                                       saturation_margins)
-from thrust_nmpc.config import load_spec, spec_from_dict
 from thrust_nmpc.errors import CertificateError, ParameterError
-from thrust_nmpc.local_controller import FeedbackGains
+from thrust_nmpc.io import load_spec, spec_from_dict
+from thrust_nmpc.model import FeedbackGains
 
 IV = dict(scheme="u-nmpc", Q=1.0, R=0.01, U=1.0875, gains=FeedbackGains.uniform(-1.2, -0.8), M=1.0, N=153)
 
@@ -26,7 +26,7 @@ def test_proposition_1(vehicle):
         check_saturation_limits(1.09, vehicle)
     with pytest.raises(ParameterError, match=r"U_z=10 violates \(27\)"):
         check_saturation_limits([0.1, 0.1, 10], vehicle)
-    from thrust_nmpc.vehicle import Vehicle
+    from thrust_nmpc.model import Vehicle
     low = Vehicle(T_limit=10.5, eps_c=math.radians(40))
     with pytest.raises(ParameterError, match=r"violates \(29\)"):
         check_saturation_limits([2, 2, 1], low)
@@ -52,7 +52,7 @@ def test_table_iv_delta_and_N0_ours(table_iv):
     assert d.r2 == pytest.approx(1.0875**2 / (1.2**2 + 0.8**2))
     assert d.delta == pytest.approx(np.linalg.eigvalsh(d.P)[0] * d.r2)
     assert round(d.delta, 3) == 5.805
-    assert round(d.N0, 2) == 151.22 and d.N_U == 152
+    assert round(d.N0, 2) == 151.22 and d.N_min == 152
     g = d.gamma
     assert round(2 + math.log(g) / (math.log(g) - math.log(g - 1)), 2) == 152.22
 

@@ -6,14 +6,15 @@ import sys
 
 from thrust_nmpc.cli import main
 
-KEYS = {"P", "delta", "r2", "rho", "Gamma", "Q_star", "c", "gamma", "gamma1", "gamma2", "N0", "N_U", "audit"}
+KEYS = {"P", "delta", "r2", "rho", "Gamma", "Q_star", "c", "gamma", "gamma1", "gamma2", "N0", "N_min", "audit",
+        "delta_box_max"}
 
 
 def test_certify_json_table_iv(root, capsys):
     rc = main(["certify", "--json", "--samples", "2000", "--psi", "5", str(root / "scenarios" / "table_iv_u_nmpc.toml")])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and KEYS <= set(out)
-    assert round(out["gamma"], 2) == 40.96 and out["N_U"] == 152 and out["certified"]
+    assert round(out["gamma"], 2) == 40.96 and out["N_min"] == 152 and out["certified"]
     assert out["audit"]["input_admissible"]["passed"] and out["audit"]["n_states"] == 2000
 
 

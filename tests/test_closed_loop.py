@@ -4,14 +4,13 @@ import pandas as pd
 import pyomo.environ as pyo
 import pytest
 
-from thrust_nmpc.closed_loop import ClosedLoopResult, RunOptions, Scenario, convergence_time, run_closed_loop
-from thrust_nmpc.costs import stage_cost
-from thrust_nmpc.dynamics import step
+from thrust_nmpc.analysis import minimal_feasible_horizon
 from thrust_nmpc.errors import ParameterError, SolveError
-from thrust_nmpc.formulations import NMPCProblem, StateConstraints, build_model, check_terminal_set_in
-from thrust_nmpc.local_controller import closed_loop_matrix
-from thrust_nmpc.scenarios import load_scenario, minimal_feasible_horizon, scenario_path
-from thrust_nmpc.solvers import NMPCSolver, get_solver
+from thrust_nmpc.io import load_scenario, scenario_path
+from thrust_nmpc.model import closed_loop_matrix, stage_cost, step
+from thrust_nmpc.nmpc import NMPCProblem, NMPCSolver, StateConstraints, build_model, check_terminal_set_in
+from thrust_nmpc.nmpc.solverfactory import get_solver
+from thrust_nmpc.simulation import ClosedLoopResult, RunOptions, Scenario, convergence_time, run_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -21,13 +20,14 @@ def scen():
 
 @pytest.fixture(scope="module")
 def runs(scen):
+    rb = lambda s: s.with_settings(mode="rebuild")  # noqa: E731
     return {
-        "1": run_closed_loop(scen["1"]),
-        "1p": run_closed_loop(scen["1"], options=RunOptions(mode="persistent")),
-        "1-paper-table": run_closed_loop(scen["1-paper-table"], options=RunOptions(mode="persistent")),
-        "2": run_closed_loop(scen["2"], options=RunOptions(mode="persistent", steps=40)),
-        "3": run_closed_loop(scen["3"]),
-        "3p": run_closed_loop(scen["3"], options=RunOptions(mode="persistent")),
+        "1": run_closed_loop(rb(scen["1"])),
+        "1p": run_closed_loop(scen["1"]),
+        "1-paper-table": run_closed_loop(scen["1-paper-table"]),
+        "2": run_closed_loop(scen["2"], options=RunOptions(steps=40)),
+        "3": run_closed_loop(rb(scen["3"])),
+        "3p": run_closed_loop(scen["3"]),
         "4": run_closed_loop(scen["4"], options=RunOptions(steps=150)),
     }
 
@@ -38,6 +38,8 @@ def test_scenario_files(scen):
     assert s1.controller == "nmpc-t" and s1.design.spec.N == 5 and s1.steps == 60 and s1.psi == 0
     assert s3.design.spec.N == 10 and scen["2"].design.spec.N == 153
     assert scen["1-paper-table"].design.P_source == "given"
+    assert scen["4"].controller == "local" and scen["4"].settings.law == "local"
+    assert s1.settings.mode == "persistent" and s1.settings.on_failure == "raise"   # ControllerSettings defaults
 
 
 @pytest.mark.parametrize("key", ["1", "1-paper-table", "2", "3", "4"])
@@ -71,6 +73,7 @@ def test_recursive_feasibility_and_value_decrease(runs, scen, key):
 @pytest.mark.parametrize("a,b", [("1", "1p"), ("3", "3p")])
 def test_rebuild_and_persistent_agree(runs, a, b):
     np.testing.assert_allclose(runs[a].states, runs[b].states, atol=1e-6)
+    assert runs[a].backend == "rebuild" and runs[b].backend == "pynumero-cyipopt"
 
 
 def test_local_controller_is_linear_closed_loop(runs, scen):
@@ -95,26 +98,32 @@ def test_csv_columns(runs, tmp_path):
     runs["1"].to_csv(p)
     df = pd.read_csv(p)
     for c in ["k", "t", "x", "y", "z", "vx", "vy", "vz", "T", "phi", "theta", "status", "iterations",
-              "solve_s", "total_s", "build_s", "V", "terminal_value", "action"]:
+              "solve_s", "total_s", "prepare_s", "V", "terminal_value", "action", "u_projection"]:
         assert c in df.columns
-    assert len(df) == 61 and df["status"].iloc[0] == "optimal"
+    assert len(df) == 61 and df["status"].iloc[0] == "optimal" and df["action"].iloc[-1] == "final"
 
 
 def test_min_horizon_remark_2(scen):
-    """Smallest N_T feasible from x0: 5 for Procedure 1's P (the paper's N_T), 4 for the printed P."""
-    assert minimal_feasible_horizon(scen["1"]) == 5
-    assert minimal_feasible_horizon(scen["1-paper-table"]) == 4
+    """Smallest N_T feasible from x0: 4 for Procedure 1's P (the paper uses 5), 3 for the printed P;
+    the phase-1 problem min x(N)ᵀPx(N) agrees: <= δ at that N, > δ one step shorter."""
+    from thrust_nmpc.analysis import terminal_reachability
+    for key, n in (("1", 4), ("1-paper-table", 3)):
+        d = scen[key].design
+        assert minimal_feasible_horizon(scen[key]) == n
+        reach, _ = terminal_reachability(d, scen[key].x0, 0.0, n)
+        shorter, _ = terminal_reachability(d, scen[key].x0, 0.0, n - 1)
+        assert reach < d.delta < shorter
+    assert terminal_reachability(scen["1"].design, scen["1"].x0, 0.0, 4)[0] == pytest.approx(0.5102, abs=1e-4)
 
 
-def _far(scen):
+def _far(scen, **settings):
     d = scen["1"].design
-    return Scenario("far", "nmpc-t", d.__class__(**{**d.__dict__, "spec": d.spec.replace(N=1)}),
-                    x0=[1.0, 1.0, 1.0, 0, 0, 0], steps=5)
+    return Scenario("far", d, x0=[1.0, 1.0, 1.0, 0, 0, 0], steps=5).with_settings(horizon=1, **settings)
 
 
 def test_failure_policy_stop(scen, tmp_path):
     r = run_closed_loop(_far(scen))
-    assert not r.completed and "solve failed at k=0" in r.stopped
+    assert not r.completed and "solve failed at step 0" in r.stopped
     assert list(r.log["action"]) == ["stop (solve failed)"] and r.inputs.shape == (0, 3)
     r.to_csv(tmp_path / "f.csv")
     assert len(pd.read_csv(tmp_path / "f.csv")) == 1
@@ -124,18 +133,19 @@ def test_failure_policy_local(scen):
     """Solver made to fail (max_iter=0): u_loc is applied while x ∈ X_f, and only then."""
     d = scen["1"].design
     x0 = 0.9 * d.terminal_set.sample_boundary(1, np.random.default_rng(3))[0]
-    sc = Scenario("in Xf", "nmpc-t", d, x0=x0, steps=4)
-    r = run_closed_loop(sc, options=RunOptions(on_failure="local", solver_options={"max_iter": 0}))
+    sc = Scenario("in Xf", d, x0=x0, steps=4).with_settings(on_failure="local", solver_options={"max_iter": 0})
+    r = run_closed_loop(sc)
     assert r.completed and (r.log["action"].iloc[:-1] == "local (solve failed)").all()
-    assert (r.log["status"].iloc[:-1] != "optimal").all()
+    assert (r.log["status"].iloc[:-1] == "max_iterations").all()
     np.testing.assert_allclose(r.states[1], closed_loop_matrix(d.spec.gains, 0.1) @ x0, atol=1e-12)
-    r2 = run_closed_loop(_far(scen), options=RunOptions(on_failure="local"))
+    r2 = run_closed_loop(_far(scen, on_failure="local"))
     assert not r2.completed and r2.inputs.shape == (0, 3)
+    assert "'local' policy cannot act: the state is outside X_f" in r2.stopped
 
 
 def test_failure_policy_shift(scen, monkeypatch):
-    """After a converged plan, failed solves apply its next inputs, then the run stops."""
-    sc = Scenario("s3", "u-nmpc", scen["3"].design, x0=scen["3"].x0, steps=15)
+    """After a converged plan, failed solves apply its next inputs, then the run stops saying why."""
+    sc = Scenario("s3", scen["3"].design, x0=scen["3"].x0, steps=15).with_settings(on_failure="shift")
     orig = NMPCSolver.solve
     calls = {"n": 0}
 
@@ -145,20 +155,24 @@ def test_failure_policy_shift(scen, monkeypatch):
         if calls["n"] == 1:
             flaky.plan = res.u.copy()
             return res
-        return res.__class__(**{**res.__dict__, "success": False, "status": "forced failure"})
+        return res.failed("max_iterations", "forced failure")
     monkeypatch.setattr(NMPCSolver, "solve", flaky)
-    r = run_closed_loop(sc, options=RunOptions(on_failure="shift"))
+    r = run_closed_loop(sc)
     acts = list(r.log["action"])
     assert acts[0] == "mpc" and acts[1:10] == ["shift (solve failed)"] * 9 and acts[10] == "stop (solve failed)"
     np.testing.assert_allclose(r.inputs[1:10], flaky.plan[1:10])
-    assert not r.completed
+    assert not r.completed and "'shift' policy cannot act" in r.stopped
 
 
-def test_state_constraints(scen):
+@pytest.mark.parametrize("mode", ["rebuild", "persistent"])
+def test_state_constraints(scen, mode):
     d3 = scen["3"].design
-    X = StateConstraints.box([-np.inf, -0.01, -np.inf, -np.inf, -np.inf, -np.inf], [np.inf] * 6)
-    r = run_closed_loop(Scenario("box", "u-nmpc", d3, x0=scen["3"].x0, steps=20, state_constraints=X))
-    assert r.completed and (r.log["y"] >= -0.01 - 1e-7).all()
+    X = StateConstraints.box([-np.inf, -0.01, -np.inf, -np.inf, -0.05, -np.inf], [np.inf] * 6)
+    sc = Scenario("box", d3, x0=scen["3"].x0, steps=20, state_constraints=X).with_settings(mode=mode)
+    r = run_closed_loop(sc)
+    assert r.completed and (r.log["y"] >= -0.01 - 1e-7).all() and (r.log["vy"] >= -0.05 - 1e-7).all()
+    free = run_closed_loop(sc.replace(state_constraints=None))
+    assert free.log["vy"].min() < -0.09         # the constraint is active: without it v_y reaches -0.096
     with pytest.raises(ParameterError, match="X_f is not inside"):
         check_terminal_set_in(scen["1"].design, StateConstraints.box([-0.01] * 6, [0.01] * 6))
     with pytest.raises(ParameterError, match="must be > 0"):
@@ -170,7 +184,7 @@ def test_unavailable_solver_message():
         get_solver("no_such_solver_xyz")
 
 
-def test_convergence_time_rules(scen):
+def test_convergence_time_rules():
     t = np.arange(6) * 0.1
     y = np.array([1.0, 0.5, 0.04, 0.06, 0.03, 0.01])
     log = pd.DataFrame({"t": t, "x": 0 * t, "y": y, "z": 0 * t})
@@ -191,9 +205,17 @@ def test_run_is_a_picklable_pure_function(scen):
     """(scenario, x0, options) -> result can be shipped to another process (Dask/multiprocessing)."""
     import pickle
     from concurrent.futures import ProcessPoolExecutor
-    opts = RunOptions(mode="persistent", steps=5)
+    opts = RunOptions(steps=5)
     sc = pickle.loads(pickle.dumps(scen["3"]))
     with ProcessPoolExecutor(max_workers=1) as pool:
         remote = pool.submit(run_closed_loop, sc, [0.0, 0.1, 0.0, 0.0, 0.0, 0.0], opts).result()
     local = run_closed_loop(scen["3"], [0.0, 0.1, 0.0, 0.0, 0.0, 0.0], opts)
     np.testing.assert_allclose(remote.states, local.states, atol=1e-12)
+
+
+def test_run_options_validation(scen):
+    for bad in (0, -5, 2.5, True):
+        with pytest.raises(ParameterError, match="steps="):
+            RunOptions(steps=bad)
+    with pytest.raises(ParameterError, match="options="):
+        run_closed_loop(scen["3"], options={"steps": 3})

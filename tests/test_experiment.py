@@ -3,12 +3,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from thrust_nmpc.closed_loop import RunOptions, run_closed_loop
-from thrust_nmpc.dynamics import step
 from thrust_nmpc.errors import ParameterError
-from thrust_nmpc.plant import Plant, PlantSettings
-from thrust_nmpc.robustness import assess, robustness_sweep
-from thrust_nmpc.scenarios import load_scenario, main, scenario_path
+from thrust_nmpc.io import load_scenario, scenario_path
+from thrust_nmpc.model import step
+from thrust_nmpc.scenarios import main
+from thrust_nmpc.simulation import PlantSettings, RunOptions, SimulatedPlant, assess, robustness_sweep, run_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -20,19 +19,18 @@ def test_zero_mismatch_plant_is_model_1(vehicle):
     rng = np.random.default_rng(4)
     for _ in range(20):
         psi = rng.uniform(-np.pi, np.pi)
-        pl = Plant(vehicle, PlantSettings(yaw0=psi), steps=2)
+        pl = SimulatedPlant(vehicle, PlantSettings(yaw0=psi), steps=2)
         x = rng.normal(size=6)
         u = rng.uniform([5, -0.17, -0.17], [15, 0.17, 0.17])
         pl.reset(x)
         pl.advance(0, u)
-        np.testing.assert_allclose(pl.x, step(x, u, psi, vehicle), atol=1e-9)
+        np.testing.assert_allclose(pl.state, step(x, u, psi, vehicle), atol=1e-9)
 
 
 def test_zero_mismatch_reproduces_nominal_closed_loop(exp):
     for sc in exp.values():
-        nominal = run_closed_loop(sc, options=RunOptions(mode="persistent", plant=PlantSettings(), steps=30))
-        from dataclasses import replace
-        ref = run_closed_loop(replace(sc, plant=None), options=RunOptions(mode="persistent", steps=30))
+        nominal = run_closed_loop(sc, options=RunOptions(plant=PlantSettings(), steps=30))
+        ref = run_closed_loop(sc.replace(plant=None), options=RunOptions(steps=30))
         np.testing.assert_allclose(nominal.states, ref.states, atol=1e-8)
 
 
@@ -40,14 +38,14 @@ def test_experiment_files(exp):
     s = exp["experiment-nmpc-t"]
     assert s.plant.delay_steps == 1 and s.plant.attitude_tau == 0.05 and s.plant.thrust_gain == 0.97
     assert s.plant.yaw_model == "random_walk" and exp["experiment-u-nmpc"].design.spec.N == 10
+    assert s.settings.delay_steps == 0          # delay_compensation = false: the paper's controller
 
 
 @pytest.mark.parametrize("key", ["experiment-nmpc-t", "experiment-u-nmpc"])
 def test_delay_and_lag_stabilized_with_compensation(exp, key):
     """Documented range: one-step delay with compensation and a 0.05 s attitude lag."""
-    sc = exp[key]
-    r = run_closed_loop(sc, options=RunOptions(mode="persistent", plant=PlantSettings(attitude_tau=0.05, delay_steps=1),
-                                               delay_compensation=True, steps=100))
+    sc = exp[key].with_settings(delay_steps=1)
+    r = run_closed_loop(sc, options=RunOptions(plant=PlantSettings(attitude_tau=0.05, delay_steps=1), steps=100))
     a = assess(r, sc.design.spec.vehicle)
     assert a["stabilized"] and a["inputs_in_U"]
     assert np.linalg.norm(r.states[-1, :3]) < 0.01
@@ -58,7 +56,7 @@ def test_delay_without_compensation_is_a_bounded_limit_cycle(exp, key):
     """The paper's way (input of x_k applied at k+1, no compensation): practically stable, inputs in
     U, but a limit cycle of about 2-2.5 cm remains (docs/reproduction.md)."""
     sc = exp[key]
-    r = run_closed_loop(sc, options=RunOptions(mode="persistent", plant=PlantSettings(delay_steps=1), steps=100))
+    r = run_closed_loop(sc, options=RunOptions(plant=PlantSettings(delay_steps=1), steps=100))
     a = assess(r, sc.design.spec.vehicle)
     assert r.completed and a["inputs_in_U"] and not a["stabilized"]
     assert 0.005 < a["amplitude_m"] < 0.03 and np.abs(r.states[-20:, :3]).max() < 0.05
@@ -69,15 +67,15 @@ def test_nmpc_t_with_lag_and_uncompensated_delay_loses_feasibility(exp):
     infeasible at k = 6; the run stops and keeps its log; the ``shift`` policy bridges the step."""
     sc = exp["experiment-nmpc-t"]
     ps = PlantSettings(attitude_tau=0.05, delay_steps=1)
-    r = run_closed_loop(sc, options=RunOptions(mode="persistent", plant=ps, steps=100))
-    assert not r.completed and "solve failed at k=6" in r.stopped and len(r.log) == 7
-    r2 = run_closed_loop(sc, options=RunOptions(mode="persistent", plant=ps, steps=100, on_failure="shift"))
+    r = run_closed_loop(sc, options=RunOptions(plant=ps, steps=100))
+    assert not r.completed and "solve failed at step 6" in r.stopped and len(r.log) == 7
+    r2 = run_closed_loop(sc.with_settings(on_failure="shift"), options=RunOptions(plant=ps, steps=100))
     assert r2.completed and (r2.log["action"] == "shift (solve failed)").sum() >= 1
     assert sc.design.spec.vehicle.contains_input(r2.inputs, tol=1e-9).all()
 
 
 def test_yaw_is_measured_and_updated_each_step(exp):
-    r = run_closed_loop(exp["experiment-u-nmpc"], options=RunOptions(mode="persistent", steps=30))
+    r = run_closed_loop(exp["experiment-u-nmpc"], options=RunOptions(steps=30))
     L = r.log.iloc[:-1]
     assert L["yaw_true"].nunique() > 20 and L["psi"].nunique() > 20
     # the controller's yaw is the measured one: true yaw plus the seeded noise of std 0.0035 rad
@@ -91,13 +89,13 @@ def test_yaw_is_measured_and_updated_each_step(exp):
 
 def test_noise_reproducible_from_seed(exp):
     sc = exp["experiment-nmpc-t"]
-    a = run_closed_loop(sc, options=RunOptions(mode="persistent", steps=15))
-    b = run_closed_loop(sc, options=RunOptions(mode="persistent", steps=15))
-    pd.testing.assert_frame_equal(a.log.drop(columns=["build_s", "solve_s", "total_s"]),
-                                  b.log.drop(columns=["build_s", "solve_s", "total_s"]))
+    a = run_closed_loop(sc, options=RunOptions(steps=15))
+    b = run_closed_loop(sc, options=RunOptions(steps=15))
+    pd.testing.assert_frame_equal(a.log.drop(columns=["prepare_s", "solve_s", "total_s"]),
+                                  b.log.drop(columns=["prepare_s", "solve_s", "total_s"]))
     from dataclasses import replace
-    c = run_closed_loop(sc, options=RunOptions(mode="persistent", steps=15, plant=replace(sc.plant, seed=7)))
-    assert np.abs(c.log["y_meas"].to_numpy() - a.log["y_meas"].to_numpy()).max() > 1e-4
+    c = run_closed_loop(sc, options=RunOptions(steps=15, plant=replace(sc.plant, seed=7)))
+    assert np.abs(c.log["y_meas"].to_numpy()[:-1] - a.log["y_meas"].to_numpy()[:-1]).max() > 1e-4
 
 
 def test_plant_settings_errors():

@@ -3,18 +3,14 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from thrust_nmpc.certificates import largest_admissible_delta, max_abs_uz
-from thrust_nmpc.costs import quadratic_form, stage_cost
-from thrust_nmpc.dynamics import step
-from thrust_nmpc.ellipsoid import Ellipsoid
-from thrust_nmpc.horizon import (alpha_closed_form, alpha_lp, growth_gammas, horizon_certificate,
-                                 local_ingredients, lyapunov_gamma)
-from thrust_nmpc.local_controller import FeedbackGains, u_loc
-from thrust_nmpc.optimize import AxisProblem, optimize_certificate
-from thrust_nmpc.validation import covers, validate_horizon_certificate
+from thrust_nmpc.analysis.horizon_validation import covers, validate_horizon_certificate
+from thrust_nmpc.certificates import (AxisProblem, Ellipsoid, alpha_closed_form, alpha_lp, growth_gammas,
+                                      horizon_certificate, largest_admissible_delta, local_ingredients,
+                                      lyapunov_gamma, max_abs_uz, optimize_certificate)
+from thrust_nmpc.model import FeedbackGains, quadratic_form, stage_cost, step, u_loc
 
 X0 = [0.0, 0.15, -0.1, 0.0, 0.0, 0.0]
 
@@ -47,17 +43,17 @@ def test_constant_gamma_threshold_is_20(table_iv):
 
 def test_table_iv_horizons(spec4):
     """Paper's bound: 152 (printed 153); Lyapunov: 61; finite-horizon growth: 12 (issue target <= 12)."""
-    for rule in ("prop1", "exact"):
+    for rule in ("eq34", "exact"):
         c = horizon_certificate(spec4.replace(N=12), "growth", rule)
-        assert c.N_U == 12 and c.alpha_lp > 0
+        assert c.N_min == 12 and c.alpha_lp > 0
         assert horizon_certificate(spec4.replace(N=11), "growth", rule).alpha_lp < 0
-    assert horizon_certificate(spec4.replace(N=12), "lyapunov").N_U == 61
-    assert horizon_certificate(spec4.replace(N=152), "paper").N_U == 152
+    assert horizon_certificate(spec4.replace(N=12), "lyapunov").N_min == 61
+    assert horizon_certificate(spec4.replace(N=152), "paper").N_min == 152
 
 
 def test_growth_gammas_are_the_paper_special_case(spec4, table_iv):
     """γ_k <= γ_∞ <= γ of (43): the paper's constant bound dominates both."""
-    ing = local_ingredients(spec4, "prop1")
+    ing = local_ingredients(spec4, "eq34")
     g = growth_gammas(ing.A_cl, ing.Q_star, spec4.Q, 400)
     g_inf = lyapunov_gamma(ing.A_cl, ing.Q_star, spec4.Q)
     assert np.all(np.diff(g) > 0) and g[-1] <= g_inf + 1e-9 and g_inf < table_iv.gamma
@@ -106,7 +102,8 @@ def test_growth_bound_holds_on_Xf(spec4, direction, radius, psi):
     """Σ_{i<k} ℓ(x_i, u_loc(x_i)) <= γ_k ℓ*(x) along the nonlinear model, for x ∈ X_f (exact δ)."""
     ing = local_ingredients(spec4, "exact")
     g = growth_gammas(ing.A_cl, ing.Q_star, spec4.Q, 15)
-    d = np.asarray(direction) + 1e-3
+    d = np.asarray(direction, float)
+    assume(np.linalg.norm(d) > 1e-6)
     d /= np.linalg.norm(d)
     x = np.sqrt(ing.delta) * radius * np.linalg.solve(np.linalg.cholesky(ing.P).T, d)
     veh, acc, lstar = spec4.vehicle, 0.0, float(quadratic_form(x, spec4.Q))
@@ -120,10 +117,10 @@ def test_growth_bound_holds_on_Xf(spec4, direction, radius, psi):
 
 def test_axis_fast_path_matches_general(spec4):
     ax = AxisProblem.from_spec(spec4)
-    for rule in ("exact", "prop1"):
+    for rule in ("exact", "eq34"):
         ing = local_ingredients(spec4, rule)
         np.testing.assert_allclose(ax.growth(-1.2, -0.8, 1.0, 30, rule), growth_gammas(ing.A_cl, ing.Q_star, spec4.Q, 30), rtol=1e-9)
-        assert ax.level(-1.2, -0.8, 1.0, 0.0, 1.0, rule) == pytest.approx(ing.level, rel=1e-7)
+        assert ax.sublevel(-1.2, -0.8, 1.0, 0.0, 1.0, rule) == pytest.approx(ing.sublevel, rel=1e-7)
 
 
 def test_optimizer_beats_grid_and_certifies_scenario_3(spec4):
@@ -131,9 +128,9 @@ def test_optimizer_beats_grid_and_certifies_scenario_3(spec4):
     assert paper.certificate.N0 <= paper.grid_best["N0"] + 1e-9
     r = optimize_certificate(spec4, "growth", horizon=10)
     c = r.certificate
-    assert c.N == 10 and c.alpha_lp > 0 and c.N_U <= 10
+    assert c.N == 10 and c.alpha_lp > 0 and c.N_min <= 10
     inside, V = covers(c, X0)
     assert inside and V == pytest.approx(0.26876, abs=1e-4)       # V_10(x0) of Scenario 3
     rep = validate_horizon_certificate(c, n_states=4, seed=2)
     assert rep.passed and rep.max_level_ratio <= 1.0 + 1e-9
-    assert optimize_certificate(spec4, "growth").certificate.N_U <= 10
+    assert optimize_certificate(spec4, "growth").certificate.N_min <= 10

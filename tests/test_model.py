@@ -4,13 +4,13 @@ import math
 import numpy as np
 import pyomo.environ as pyo
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from thrust_nmpc.dynamics import acceleration, acceleration_array, h, input_matrix, state_matrix, step
 from thrust_nmpc.errors import ParameterError
-from thrust_nmpc.local_controller import FeedbackGains, closed_loop_matrix, u_loc, virtual_inputs
-from thrust_nmpc.vehicle import Vehicle, load_vehicle, vehicle_from_dict
+from thrust_nmpc.io import load_vehicle, vehicle_from_dict
+from thrust_nmpc.model import (FeedbackGains, Vehicle, acceleration, acceleration_array, closed_loop_matrix, h,
+                               input_matrix, state_matrix, step, u_loc, virtual_inputs)
 
 
 def test_crazyflie_file(vehicle):
@@ -111,8 +111,7 @@ def test_feedback_linearisation_exact(vehicle, x, psi, k1, r):
     gains = FeedbackGains([k1, k1 * 0.9, k1 * 1.1], [k2, k2, k2 * 0.95])
     x = np.array(x)
     u = u_loc(x, gains, psi, vehicle)
-    if not vehicle.contains_input(u):
-        return
+    assume(vehicle.contains_input(u))
     np.testing.assert_allclose(step(x, u, psi, vehicle), closed_loop_matrix(gains, 0.1) @ x, atol=1e-12)
     np.testing.assert_allclose(acceleration_array(u, psi, vehicle.g), virtual_inputs(x, gains), atol=1e-12)
 
@@ -125,3 +124,33 @@ def test_vectorised_step_matches_loop(vehicle):
     batch = step(x, u, psi, vehicle)
     for i in range(50):
         np.testing.assert_allclose(batch[i], state_matrix(0.1) @ x[i] + h(u[i], psi[i], vehicle))
+
+
+def _rotation(phi, theta, psi):
+    """Body-to-world rotation R = Rz(ψ) Ry(θ) Rx(φ) (ZYX Euler angles), written out independently."""
+    Rx = np.array([[1, 0, 0], [0, math.cos(phi), -math.sin(phi)], [0, math.sin(phi), math.cos(phi)]])
+    Ry = np.array([[math.cos(theta), 0, math.sin(theta)], [0, 1, 0], [-math.sin(theta), 0, math.cos(theta)]])
+    Rz = np.array([[math.cos(psi), -math.sin(psi), 0], [math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@settings(max_examples=200, deadline=None)
+@given(T=st.floats(0, 20), phi=st.floats(-1.5, 1.5), theta=st.floats(-1.5, 1.5), psi=st.floats(-np.pi, np.pi))
+def test_acceleration_is_rotated_thrust(vehicle, T, phi, theta, psi):
+    """(3): a_ψ(u) = R(φ, θ, ψ) [0, 0, T] − g e_z, the thrust along the body z axis rotated to the world frame."""
+    a = _rotation(phi, theta, psi) @ np.array([0.0, 0.0, T]) - np.array([0.0, 0.0, vehicle.g])
+    np.testing.assert_allclose(acceleration_array([T, phi, theta], psi, vehicle.g), a, atol=1e-12)
+
+
+def test_step_is_exact_integration_of_constant_acceleration(vehicle):
+    """(1)-(2): with constant acceleration a over Δt, p⁺ = p + Δt v + Δt²/2 a and v⁺ = v + Δt a
+    (the exact solution of ṗ = v, v̇ = a), independently of the matrices A and B."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x = rng.normal(size=6)
+        u = rng.uniform([5, -0.17, -0.17], [15, 0.17, 0.17])
+        psi = rng.uniform(-np.pi, np.pi)
+        a = _rotation(u[1], u[2], psi) @ [0, 0, u[0]] - [0, 0, vehicle.g]
+        dt = vehicle.dt
+        np.testing.assert_allclose(step(x, u, psi, vehicle), np.r_[x[:3] + dt * x[3:] + dt**2 / 2 * a, x[3:] + dt * a],
+                                   atol=1e-12)

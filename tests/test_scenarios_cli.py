@@ -21,7 +21,7 @@ def test_scenarios_cli_writes_outputs(tmp_path, capsys):
 
 def test_scenarios_cli_bad_input(tmp_path, capsys):
     assert main(["7", "--out", str(tmp_path)]) == 2
-    assert "is not one of 1, 2, 3, 4, all" in capsys.readouterr().err
+    assert "scenario '7' is neither a file nor a packaged scenario" in capsys.readouterr().err
     assert main(["3", "--out", str(tmp_path), "--solver", "nope_solver"]) == 2
     assert "not available" in capsys.readouterr().err
 

@@ -28,14 +28,14 @@ def test_tune_tables(tmp_path):
 def test_tune_optimize_json(capsys):
     assert main(["tune", "optimize", "--bound", "paper", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert {"N_U", "alpha", "c", "k1", "k2", "M", "N0"} <= set(out)
-    assert out["N_U"] == 152 and out["alpha"] > 0
+    assert {"N_min", "alpha", "sublevel", "k1", "k2", "M", "N0"} <= set(out)
+    assert out["N_min"] == 152 and out["alpha"] > 0
     assert main(["tune", "optimize", "--bound", "growth", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert {"N_U", "alpha", "c", "k1", "k2", "M"} <= set(out) and out["N_U"] <= 10 and out["alpha"] > 0
+    assert {"N_min", "alpha", "sublevel", "k1", "k2", "M"} <= set(out) and out["N_min"] <= 10 and out["alpha"] > 0
 
 
 def test_tune_horizon(root, capsys):
     assert main(["tune", "horizon", str(root / "scenarios" / "table_iv_u_nmpc.toml"), "--json"]) == 0
     rows = {r["bound"]: r for r in json.loads(capsys.readouterr().out)}
-    assert rows["paper"]["N_U"] == 152 and rows["lyapunov"]["N_U"] == 61 and rows["growth"]["N_U"] == 12
+    assert rows["paper"]["N_min"] == 152 and rows["lyapunov"]["N_min"] == 61 and rows["growth"]["N_min"] == 12

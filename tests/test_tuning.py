@@ -7,12 +7,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from thrust_nmpc.certificates import ControllerSpec, certify, lyapunov_P
-from thrust_nmpc.local_controller import FeedbackGains, closed_loop_matrix
-from thrust_nmpc.tables import TABLE_I, table_i, table_ii, table_ii_linear
-from thrust_nmpc.tuning import (FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, acl_coefficients, certificate_closed_form,
-                                eig_2x2, gamma1_bounds, gamma1_star, gamma2_mesh, grid_search,
-                                lambda_max_q_star, lyapunov_closed_form, r_bar)
-from thrust_nmpc.vehicle import Vehicle
+from thrust_nmpc.certificates.axis import (acl_coefficients, eig_2x2, gamma1_bounds, gamma1_star, lambda_max_q_star,
+                                           lyapunov_closed_form, q_star_block, r_bar)
+from thrust_nmpc.certificates.tuning import (FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, certificate_closed_form,
+                                             gamma2_mesh, grid_search)
+from thrust_nmpc.model import FeedbackGains, Vehicle, closed_loop_matrix
+from thrust_nmpc.reports.tables import TABLE_I, table_i, table_ii, table_ii_linear
 
 
 def _gains(k1, frac):
@@ -52,6 +52,8 @@ def test_60_to_63_against_numeric(q1, q2, k1, frac, R):
     rb = r_bar(R, 1.0875, v.g)
     lq = lambda_max_q_star(q1, q2, k1, k2, rb)
     assert lq == pytest.approx(np.linalg.eigvalsh(d.Q_star)[-1], rel=1e-10)
+    if q1 == q2:       # (60) is the λmax of the x/y block of Q*
+        assert lq == pytest.approx(np.linalg.eigvalsh(q_star_block(k1, k2, q1, rb))[-1], rel=1e-10)
     lo, up = gamma1_bounds(q1, q2, k1, k2, rb)
     assert lo <= d.gamma1 * (1 + 1e-12) and d.gamma1 <= up * (1 + 1e-12)
     root = math.sqrt((q1 - q2 + rb * (k1**2 - k2**2)) ** 2 + 4 * rb**2 * k1**2 * k2**2)

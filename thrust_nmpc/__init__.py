@@ -1,22 +1,37 @@
 """thrust_nmpc: certified NMPC for translational thrust-propelled vehicle dynamics.
 
-Reference implementation of N. T. Nguyen, I. Prodan, L. Lefevre, *Stability
-guarantees for translational thrust-propelled vehicles dynamics through NMPC
-designs*.  Equation numbers in docstrings, e.g. "(22)", refer to that paper.
+Reference implementation of N. T. Nguyen, I. Prodan, L. Lefevre, *Stability guarantees for
+translational thrust-propelled vehicles dynamics through NMPC designs*.  Equation numbers in
+docstrings, e.g. "(22)", refer to that paper.
+
+Layers (subpackages): :mod:`.model` (vehicle, dynamics (1)-(3), u_loc (22)-(26), costs),
+:mod:`.certificates` (Propositions 1-4, Procedures 1-2, audit, Section V, horizon certificates;
+numpy/scipy only), :mod:`.nmpc` (problem, Pyomo model factory, solve paths, the
+:class:`Controller`), :mod:`.simulation` (plants, closed loops, metrics, robustness), :mod:`.io`
+(design, vehicle and scenario files; packaged data), :mod:`.analysis` (analyses that solve),
+:mod:`.reports` (tables, figures) and :mod:`.cli`.
+
+The names below are imported lazily: ``import thrust_nmpc`` loads no Pyomo module.
 """
 
-from .vehicle import Vehicle, load_vehicle
-from .local_controller import FeedbackGains
-from .errors import ThrustNMPCError, ParameterError, CertificateError, SolveError
-from . import casadi_backend as _casadi_backend  # noqa: F401  (registers casadi_ipopt, casadi_fatrop)
+from ._lazy import lazy_exports
 
-__all__ = [
-    "Vehicle",
-    "load_vehicle",
-    "FeedbackGains",
-    "ThrustNMPCError",
-    "ParameterError",
-    "CertificateError",
-    "SolveError",
-]
-__version__ = "0.1.0"
+_EXPORTS = {
+    "Controller": ".nmpc.controller", "StepInfo": ".nmpc.controller",
+    "ControllerSettings": ".nmpc.settings",
+    "NMPCProblem": ".nmpc.problem", "StateConstraints": ".nmpc.problem",
+    "NMPCSolver": ".nmpc.solver", "SolveResult": ".nmpc.result",
+    "Vehicle": ".model.vehicle", "FeedbackGains": ".model.local_controller",
+    "ControllerSpec": ".certificates.design", "Design": ".certificates.design", "certify": ".certificates.design",
+    "design": ".certificates.design", "procedure_1": ".certificates.design", "procedure_2": ".certificates.design",
+    "audit_design": ".certificates.audit", "horizon_certificate": ".certificates.horizon",
+    "load_spec": ".io.designs", "load_vehicle": ".io.designs", "load_scenario": ".io.scenarios",
+    "Scenario": ".simulation.scenario", "Plant": ".simulation.plant", "PlantSettings": ".simulation.plant",
+    "RunOptions": ".simulation.closed_loop", "ClosedLoopResult": ".simulation.closed_loop",
+    "run_closed_loop": ".simulation.closed_loop",
+    "ThrustNMPCError": ".errors", "ParameterError": ".errors", "CertificateError": ".errors",
+    "SolveError": ".errors", "SimulationError": ".errors", "RunInterrupted": ".errors",
+}
+__all__ = list(_EXPORTS)
+__version__ = "0.2.0"
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -25,7 +25,7 @@ if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && "$venv/bin/python" -c "
 else
   echo "[setup] installing thrust_nmpc and its dependencies into .venv"
   log="$venv/pip-install.log"
-  { "$venv/bin/python" -m pip install --upgrade pip && "$venv/bin/python" -m pip install -e ".[test]"; } > "$log" 2>&1 \
+  { "$venv/bin/python" -m pip install -e ".[test]"; } > "$log" 2>&1 \
     || { tail -n 40 "$log" >&2; echo "[setup] pip install failed; full log: $log" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi

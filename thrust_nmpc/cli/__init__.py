@@ -1,0 +1,35 @@
+"""The ``thrust-nmpc`` command: one argparse tree.
+
+Subcommands: ``certify FILE`` (Propositions 1-4 and the numerical audit of a design),
+``tune grid|tables|optimize|horizon`` (Section V and the horizon certificates), ``run`` (closed
+loops of scenario files; ``python -m thrust_nmpc.scenarios`` is the same command).
+Exit codes: 0 success, 1 a certificate or run failed, 2 bad input, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import certify, run, tune
+from .common import guarded
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="thrust-nmpc", description="Certify NMPC designs (Propositions 1-4), tune "
+                                "u-NMPC horizon certificates (Section V) and run the scenarios (Sections VI-VII) "
+                                "of Nguyen, Prodan and Lefèvre.")
+    sub = p.add_subparsers(dest="command", required=True)
+    certify.add_parser(sub)
+    tune.add_parser(sub)
+    run.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return guarded(args.func, args, argv, "thrust-nmpc")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

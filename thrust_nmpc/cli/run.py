@@ -1,0 +1,274 @@
+"""``thrust-nmpc run`` (also ``python -m thrust_nmpc.scenarios``): closed loops of scenario files.
+
+    thrust-nmpc run 1 2 3 4 --out results       # or: all (Section VI, Table V, Figures 3-6)
+    thrust-nmpc run 1 --mode persistent --solver cyipopt --solver-option tol=1e-10
+    thrust-nmpc run 1 --min-horizon             # Remark 2: smallest feasible N_T
+    thrust-nmpc run my_scenario.toml            # any scenario file, or a packaged scenario's name
+    thrust-nmpc run experiment --out DIR        # Section VII conditions (Figures 7-9)
+    thrust-nmpc run experiment --sweep          # + robustness sweep
+
+Running scenario 1 also runs its variant with the P and δ printed in Table III
+(``scenario1-paper-table.csv``).  Writes, in ``--out`` (default ``out/scenarios`` or
+``out/experiment``): one CSV per scenario, ``table_v.csv``, ``table_v.md`` and ``fig3.png`` …
+``fig6.png`` (experiment: ``experiment_table.*``, ``fig7.png`` … ``fig9.png``, and with
+``--sweep`` ``robustness*.csv/md``).  Exit code 0 when every run completed, 1 when one stopped
+(its CSV is still written), 2 on bad input, 130 on Ctrl-C (the runs so far are written, the
+interrupted one marked ``interrupted``).  The default mode is ``rebuild``, the paper's (a new model
+every step), to compare computing times with Table V; ``--mode persistent`` is the real-time one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+import pandas as pd
+
+from ..errors import ParameterError, RunInterrupted
+from .common import (EXIT_FAILED, EXIT_OK, OutputDir, guarded, positive_int, report_stale, setup_logging,
+                     solver_options)
+
+log = logging.getLogger(__name__)
+
+POLICY_ALIASES = {"stop": "raise", "raise": "raise", "local": "local", "shift": "shift"}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("which", nargs="+",
+                   help="scenario numbers 1 2 3 4, 'all', 'experiment' (Section VII), a packaged scenario's "
+                        "name, or a scenario file")
+    p.add_argument("--out", default=None, help="output folder (default: out/scenarios, or out/experiment)")
+    p.add_argument("--mode", choices=["rebuild", "persistent"], default="rebuild",
+                   help="rebuild the Pyomo model each step (the paper; default) or update one warm-started model")
+    p.add_argument("--solver", default="cyipopt", help="solver name for pyomo SolverFactory or a registered "
+                                                        "backend (default cyipopt)")
+    p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="solver option, repeatable (e.g. --solver-option tol=1e-10)")
+    p.add_argument("--steps", type=positive_int, default=None, help="number of steps (default: the file's)")
+    p.add_argument("--on-failure", choices=sorted(POLICY_ALIASES), default="stop",
+                   help="when a solve fails: stop the run (= raise, default), apply u_loc inside X_f "
+                        "(local), or the next input of the last plan (shift)")
+    p.add_argument("--min-horizon", action="store_true",
+                   help="for NMPC-t scenarios, print the smallest N_T feasible from x0 (Remark 2) and exit")
+    p.add_argument("--no-variant", action="store_true", help="do not run scenario 1 with Table III's printed P, δ")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    comp = p.add_mutually_exclusive_group()
+    comp.add_argument("--delay-compensation", dest="delay_compensation", action="store_const", const=True,
+                      default=None, help="predict through the delayed inputs (the plant's delay)")
+    comp.add_argument("--no-delay-compensation", dest="delay_compensation", action="store_const", const=False,
+                      help="solve from the measurement itself (the paper), whatever the file says")
+    p.add_argument("--sweep", action="store_true",
+                   help="experiment: also run the robustness sweep (attitude lag, thrust mismatch, delay)")
+
+
+def build_parser(prog: str = "python -m thrust_nmpc.scenarios") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="Run scenario closed loops (Section VI: Table V, "
+                                                       "Figures 3-6; Section VII in simulation: Figures 7-9).")
+    add_arguments(p)
+    return p
+
+
+def add_parser(sub) -> None:
+    r = sub.add_parser("run", help="run scenario closed loops (Sections VI-VII)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(r)
+    r.set_defaults(func=run)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return guarded(run, args, argv, "scenarios")
+
+
+# ---------------------------------------------------------------- the runs
+def _configure(sc, args):
+    """The scenario with the command line's controller settings."""
+    changes = dict(mode=args.mode, solver=args.solver, solver_options=solver_options(args.solver_option),
+                   on_failure=POLICY_ALIASES[args.on_failure])
+    if args.delay_compensation is not None:
+        changes["delay_steps"] = (sc.plant.delay_steps if sc.plant is not None else 0) if args.delay_compensation else 0
+    return sc.with_settings(**changes)
+
+
+def _runs(args):
+    from ..io.scenarios import NOMINAL, load_scenario, scenario_path
+    keys = []
+    for k in args.which:
+        keys += NOMINAL if k == "all" else [k]
+    keys = list(dict.fromkeys(keys))
+    runs = []
+    for k in keys:
+        path = scenario_path(k)
+        sc, paper = load_scenario(path)
+        stem = path.stem
+        runs.append((stem, sc, paper))
+        if stem == "scenario1" and not args.no_variant:
+            v = scenario_path("1-paper-table")
+            runs.append((v.stem, *load_scenario(v)))
+    return runs
+
+
+def run(args) -> int:
+    setup_logging(verbose=not args.quiet)
+    if "experiment" in args.which:
+        if len(args.which) > 1:
+            raise ParameterError("'experiment' runs on its own: thrust-nmpc run experiment")
+        return _experiment(args)
+    runs = [(stem, _configure(sc, args), paper) for stem, sc, paper in _runs(args)]
+    if args.min_horizon:
+        from ..analysis.feasibility import minimal_feasible_horizon
+        for _, sc, _ in runs:
+            if sc.controller == "nmpc-t":
+                n = minimal_feasible_horizon(sc, solver=sc.settings.solver, solver_options=sc.settings.solver_options)
+                print(f"{sc.name}: smallest feasible N_T from x0 = {sc.x0.tolist()} is {n}")
+        return EXIT_OK
+    out = OutputDir(args.out or "out/scenarios", "run " + " ".join(args.which))
+    results, rows, rc = [], [], EXIT_OK
+    try:
+        for stem, sc, paper in runs:
+            res = _one(sc, paper, out, f"{stem}.csv", args, rows)
+            results.append(res)
+            if not res.completed:
+                rc = EXIT_FAILED
+    except RunInterrupted as exc:
+        _write_table(out, rows)
+        report_stale(out, "interrupted")
+        raise RunInterrupted(f"{exc}; {len(rows)} run(s) written to {out.path}") from None
+    _write_table(out, rows)
+    _figures([sc for _, sc, _ in runs], results, out)
+    from ..reports.tables import table_v_markdown
+    print(table_v_markdown(pd.DataFrame(rows)))
+    report_stale(out, "complete" if rc == EXIT_OK else "failed")
+    return rc
+
+
+def _one(sc, paper, out, csv_name, args, rows, steps=None):
+    """One closed loop: run, write its CSV (also when interrupted: the partial log, marked), add
+    its Table V row."""
+    from ..reports.tables import table_v_row
+    from ..simulation.closed_loop import RunOptions, run_closed_loop
+    how = "u_loc (22)" if sc.controller == "local" else (
+        f"{sc.controller}, N={sc.horizon}, {sc.settings.mode}, {sc.settings.solver}"
+        + (f", predicting through {sc.settings.delay_steps} delayed input(s)" if sc.settings.delay_steps else ""))
+    print(f"running {sc.name} [{how}] ...", file=sys.stderr, flush=True)
+    if sc.controller != "local":
+        from ..reports.certificate import verdict
+        ok, note = verdict(sc.design, N=sc.horizon)
+        if not ok:
+            print(f"  warning: {sc.name}: {note}", file=sys.stderr)
+    opts = RunOptions(steps=steps if steps is not None else args.steps, progress=not args.quiet)
+    try:
+        res = run_closed_loop(sc, options=opts)
+    except RunInterrupted as exc:
+        part = exc.partial
+        if part is not None:
+            log_ = pd.concat([part.log, pd.DataFrame([{"action": "interrupted", "status": "interrupted"}])],
+                             ignore_index=True)
+            log_.to_csv(out.file(csv_name), index=False)
+        raise
+    csv = out.file(csv_name)
+    res.to_csv(csv)
+    row = table_v_row(res, sc, paper)
+    rows.append(row)
+    print(f"  -> {csv}: convergence {row['convergence_s']:.1f} s (paper {row['paper_convergence_s']}), "
+          f"mean {row['compute_mean_ms']:.1f} ms per step" + ("" if res.completed else f"; STOPPED: {res.stopped}"),
+          file=sys.stderr)
+    return res
+
+
+def _write_table(out, rows, name="table_v"):
+    from ..reports.tables import table_v_markdown
+    if not rows:
+        return
+    table = pd.DataFrame(rows)
+    table.to_csv(out.file(f"{name}.csv"), index=False)
+    out.file(f"{name}.md").write_text(table_v_markdown(table))
+
+
+def _figures(scenarios, results, out) -> None:
+    from ..reports import figures
+    if not results:
+        return
+    veh = scenarios[0].design.spec.vehicle
+    X_f = next((sc.design.terminal_set for sc in scenarios if sc.controller == "nmpc-t"), None)
+    figures.fig3_phase(results, X_f, out.file("fig3.png"))
+    figures.fig4_positions(results, out.file("fig4.png"))
+    figures.fig5_inputs(results, veh, out.file("fig5.png"))
+    mpc = [r for r in results if r.controller != "local"]
+    if mpc:
+        figures.fig6_compute(mpc, veh.dt, out.file("fig6.png"))
+
+
+def _experiment(args) -> int:
+    """Section VII in simulation: both controllers under the plant of their files."""
+    from ..io.scenarios import EXPERIMENT, load_scenario, scenario_path
+    from ..reports import figures
+    from ..reports.markdown import markdown
+    out = OutputDir(args.out or "out/experiment", "run experiment")
+    rows, results, rc = [], [], EXIT_OK
+    scenarios = []
+    try:
+        for key in EXPERIMENT:
+            sc, paper = load_scenario(scenario_path(key))
+            sc = _configure(sc, args)
+            scenarios.append(sc)
+            res = _one(sc, paper, out, f"{key}.csv", args, rows)
+            rows[-1]["delay_steps"] = sc.plant.delay_steps if sc.plant is not None else 0
+            rows[-1]["delay_compensation"] = sc.settings.delay_steps > 0
+            results.append(res)
+            rc = rc or (EXIT_OK if res.completed else EXIT_FAILED)
+    except RunInterrupted:
+        _write_table(out, rows, "experiment_table")
+        report_stale(out, "interrupted")
+        raise
+    table = pd.DataFrame(rows)
+    table.to_csv(out.file("experiment_table.csv"), index=False)
+    cols = ["scenario", "convergence_s", "convergence_y_first_s", "paper_convergence_s", "residual_amplitude_m",
+            "final_position_norm", "compute_median_ms", "compute_max_ms", "over_budget_share", "worst_step_ms",
+            "worst_step_k"]
+    out.file("experiment_table.md").write_text(markdown(table[cols]))
+    veh = scenarios[0].design.spec.vehicle
+    figures.fig4_positions(results, out.file("fig7.png"), title="Fig. 7 (simulated experiment): x, y, z")
+    figures.fig5_inputs(results, veh, out.file("fig8.png"), horizon_s=results[0].log["t"].max(),
+                        title="Fig. 8 (simulated experiment): inputs with the bounds of (4)")
+    figures.fig6_compute(results, veh.dt, out.file("fig9.png"),
+                         title="Fig. 9 (simulated experiment): computing time per step")
+    print(markdown(table[cols]))
+    if args.sweep:
+        rc = max(rc, _sweep(args, scenarios, out))
+    report_stale(out, "complete" if rc == EXIT_OK else "failed")
+    return rc
+
+
+def _sweep(args, scenarios, out) -> int:
+    """The robustness sweep with the command line's settings (mode, solver, options, policy, steps),
+    a progress line per point; on Ctrl-C the points so far are written, marked interrupted."""
+    from ..reports.markdown import markdown
+    from ..simulation.robustness import summarise_sweep, sweep_point, sweep_points
+    steps = args.steps or 100
+    rows = []
+    todo = [(sc, *pt) for sc in scenarios for pt in sweep_points()]
+    try:
+        for i, (sc, axis, v, ps, comp) in enumerate(todo, 1):
+            rows.append(sweep_point(sc, axis, v, ps, comp, steps))
+            r = rows[-1]
+            print(f"[sweep {i}/{len(todo)}] {sc.name}: {axis} = {v}: "
+                  + ("stabilized" if r["stabilized"] else "not stabilized") + f", residual {r['amplitude_m']:.3g} m",
+                  file=sys.stderr, flush=True)
+    except RunInterrupted:
+        pts = pd.DataFrame(rows)
+        pts["interrupted_sweep"] = True
+        pts.to_csv(out.file("robustness_points.csv"), index=False)
+        raise
+    points = pd.DataFrame(rows)
+    points.to_csv(out.file("robustness_points.csv"), index=False)
+    summary = summarise_sweep(points)
+    summary.to_csv(out.file("robustness.csv"), index=False)
+    out.file("robustness.md").write_text(markdown(summary))
+    print(markdown(summary))
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,206 @@
+"""``thrust-nmpc tune ...``: Section V (grid, Tables I-II, Figures 1-2) and the horizon certificates."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+
+from .common import (EXIT_OK, OutputDir, finite_float, int_at_least, output_file, positive_float, positive_int,
+                     report_stale)
+
+X0 = [0.0, 0.15, -0.1, 0.0, 0.0, 0.0]
+DELTA_CHOICES = {"exact": "exact", "eq34": "eq34", "prop1": "eq34"}   # "prop1": the former name of eq34
+
+
+def _axis(spec: list[str], name: str) -> np.ndarray:
+    """START STOP NUM -> a 1-D grid; errors name the option."""
+    from ..errors import ParameterError
+    start, stop, num = spec
+    try:
+        a, b = float(start), float(stop)
+    except ValueError:
+        raise ParameterError(f"--{name} START STOP NUM: START and STOP must be numbers, got {start!r} {stop!r}") from None
+    try:
+        n = int(num)
+    except ValueError:
+        raise ParameterError(f"--{name} START STOP NUM: NUM must be an integer, got {num!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ParameterError(f"--{name}: START and STOP must be finite")
+    if n < 1:
+        raise ParameterError(f"--{name}: NUM={n} must be >= 1")
+    return np.round(np.linspace(a, b, n), 12)
+
+
+def cmd_grid(a) -> int:
+    from ..certificates.design import check_saturation_limits
+    from ..certificates.tuning import grid_search
+    from ..errors import ParameterError
+    from ..model.vehicle import Vehicle
+    k1, k2, m2, m3 = (_axis(getattr(a, n), n) for n in ("k1", "k2", "m2", "m3"))
+    if np.any(k1 >= 0):
+        raise ParameterError(f"--k1: every k1 must be < 0 by (26), got {k1[k1 >= 0].tolist()}")
+    if np.any(k2 >= 0):
+        raise ParameterError(f"--k2: every k2 must be < 0 by (26), got {k2[k2 >= 0].tolist()}")
+    check_saturation_limits(a.U, Vehicle())
+    out = output_file(a.out)
+    t0 = time.perf_counter()
+    res = grid_search(k1, k2, m2, m3, q1=a.q, q2=a.q, lam_max_R=a.R, U=a.U)
+    dt = time.perf_counter() - t0
+    if not np.isfinite(res.N0).any():
+        raise ParameterError("no point of the grid satisfies (26) and (56) (m2 > m3²): nothing to rank")
+    res.to_frame().to_csv(out, index=False)
+    print(f"grid {len(k1)}x{len(k2)} (k1, k2) x {len(m2)}x{len(m3)} (m2, m3) = {res.gamma2.size} points in "
+          f"{dt * 1e3:.1f} ms -> {out}")
+    for r in res.best(a.top):
+        if math.isfinite(r["N0"]):
+            print("  k1={k1:g} k2={k2:g} m3={m3:g} m2={m2:g}  gamma2*={gamma2:.4f} gamma={gamma:.4f} "
+                  "N0={N0:.2f} c={c:.4f}".format(**r))
+    return EXIT_OK
+
+
+def cmd_tables(a) -> int:
+    from ..certificates.tuning import FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, grid_search
+    from ..reports import figures
+    from ..reports.markdown import markdown
+    from ..reports.tables import table_i, table_ii, table_ii_linear
+    out = OutputDir(a.out, "tune tables")
+    t1 = table_i()
+    t1.to_csv(out.file("table_i.csv"), index=False)
+    out.file("table_i.md").write_text(
+        "Table I recomputed (Procedure 2, U = 1.0875). N0 by (20) as printed; the paper's N0 equal "
+        "N0 + 1; its c equal ours × (1.085/1.0875)² (docs/reproduction.md).\n\n" + markdown(t1))
+    grid = grid_search(FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3)
+    t2 = table_ii(grid)
+    t2.to_csv(out.file("table_ii.csv"), index=False)
+    lin = table_ii_linear()
+    out.file("table_ii.md").write_text(
+        "Table II: the paper's four rows recomputed, then the four best (k1, k2) of our grid "
+        "(Figure 2's mesh: k1, k2 ∈ {−1.6, …, −0.1}, m2 ∈ [1, 6] × 51, m3 ∈ [−2, 2] × 41; Q = I6, R = 0.01 I3).\n\n"
+        + markdown(t2)
+        + "\nLinear-controller rows (method of the paper's [16]): the paper's values beside what the "
+          "linearised model with the linear controller Δu = G⁻¹Kx gives under the same Propositions "
+          "(M = I6), and our feedback-linearisation design for the same gains. The printed rows cannot be "
+          "reconstructed from this paper (docs/reproduction.md).\n\n" + markdown(lin))
+    lin.to_csv(out.file("table_ii_linear.csv"), index=False)
+    figures.fig1_gamma2([(-0.1, -0.1), (-1.0, -1.0)], FIG2_M2, FIG2_M3, out.file("fig1.png"))
+    figures.fig2_maps(grid, out.file("fig2.png"))
+    print((out.path / "table_i.md").read_text())
+    print((out.path / "table_ii.md").read_text())
+    print(f"wrote table_i.csv/md, table_ii.csv/md, table_ii_linear.csv, fig1.png, fig2.png in {out.path}")
+    report_stale(out, "complete")
+    return EXIT_OK
+
+
+def _load(path):
+    from ..io.designs import load_spec
+    return load_spec(path)
+
+
+def cmd_optimize(a) -> int:
+    from ..analysis.horizon_validation import covers, validate_horizon_certificate
+    from ..certificates.optimize import optimize_certificate
+    spec = _load(a.design)
+    t0 = time.perf_counter()
+    res = optimize_certificate(spec, a.bound, horizon=a.horizon, delta_rule=DELTA_CHOICES[a.delta],
+                               optimize_q=a.optimize_q, q_bounds=(1.0, a.q_max))
+    out = res.to_dict()
+    out["seconds"] = time.perf_counter() - t0
+    cert = res.certificate
+    if a.x0 is not None:
+        inside, V = covers(cert, a.x0)
+        out["x0"] = {"x0": a.x0, "V_N": V, "covered": inside}
+    if a.validate:
+        out["validation"] = validate_horizon_certificate(cert, n_states=a.validate, seed=a.seed).to_dict()
+    if a.json:
+        print(json.dumps(out, indent=2, default=float))
+    else:
+        print(f"bound {a.bound}: N_min = {out['N_min']}, alpha_N = {out['alpha']:.4g}, "
+              f"covers V_N <= {out['sublevel']:.4g}")
+        print(f"  k1 = {out['k1']:.4f}, k2 = {out['k2']:.4f}, M = {np.round(out['M'], 4).tolist()}, "
+              f"Q = {out['Q_scale']:.4g} I6, delta = {out['delta']:.4g} ({out['delta_rule']})")
+        if "N0" in out:
+            print(f"  N0 = {out['N0']:.3f} (grid best {res.grid_best['N0']:.3f})")
+        if "x0" in out:
+            print(f"  x0 = {a.x0}: V_N(x0) = {out['x0']['V_N']:.4f} -> " + ("covered" if out["x0"]["covered"] else "NOT covered"))
+        if "validation" in out:
+            v = out["validation"]
+            print(f"  validation on {v['n_states']} states: worst relaxed-DP margin {v['worst_rdp_margin']:.3g}, "
+                  f"worst growth margin {v['worst_growth_margin']:.3g} -> " + ("passed" if v["passed"] else "FAILED"))
+    return EXIT_OK
+
+
+def cmd_horizon(a) -> int:
+    from ..analysis.horizon_validation import covers
+    from ..certificates.horizon import BOUNDS, horizon_certificate
+    spec = _load(a.design)
+    rule = DELTA_CHOICES[a.delta]
+    rows = []
+    for b in BOUNDS:
+        c = horizon_certificate(spec.replace(scheme="u-nmpc", N=a.N or max(2, spec.N)), b, rule)
+        r = {"bound": b, "N": c.N, "alpha_at_N": c.alpha_lp, "N_min": c.N_min, "sublevel": c.sublevel,
+             "delta": c.delta, "delta_rule": c.delta_rule}
+        if a.x0 is not None and c.N_min is not None:
+            cu = horizon_certificate(spec.replace(scheme="u-nmpc", N=c.N_min), b, rule)
+            inside, V = covers(cu, a.x0)
+            r.update(V_N_x0=V, x0_covered=inside, alpha_at_N_min=cu.alpha_lp)
+        rows.append(r)
+    if a.json:
+        print(json.dumps(rows, indent=2, default=float))
+    else:
+        for r in rows:
+            extra = f", V_N(x0) = {r['V_N_x0']:.4f} ({'covered' if r['x0_covered'] else 'not covered'})" if "V_N_x0" in r else ""
+            print(f"{r['bound']:>9}: N_min = {r['N_min']}, alpha_{r['N']} = {r['alpha_at_N']:.4g}, "
+                  f"covers V_N <= {r['sublevel']:.4g}{extra}")
+    return EXIT_OK
+
+
+def _range(name, default):
+    return dict(nargs=3, default=[str(v) for v in default], metavar=("START", "STOP", "NUM"),
+                help=f"{name} grid: START STOP NUM (default {default[0]:g} {default[1]:g} {default[2]})")
+
+
+def add_parser(sub) -> None:
+    t = sub.add_parser("tune", help="u-NMPC tuning and horizon certificates (Section V)")
+    ts = t.add_subparsers(dest="tune_command", required=True)
+    g = ts.add_parser("grid", help="grid search (65) of Remark 6, vectorised; writes CSV")
+    g.add_argument("--k1", **_range("k1 (< 0)", (-1.6, -0.1, 16)))
+    g.add_argument("--k2", **_range("k2 (< 0)", (-1.6, -0.1, 16)))
+    g.add_argument("--m2", **_range("m2", (1.0, 6.0, 51)))
+    g.add_argument("--m3", **_range("m3", (-2.0, 2.0, 41)))
+    g.add_argument("--q", type=positive_float, default=1.0, help="Q = q I6, q > 0 (default 1)")
+    g.add_argument("--R", type=finite_float, default=0.01, help="lambda_max(R) >= 0 (default 0.01)")
+    g.add_argument("--U", type=positive_float, default=1.0875,
+                   help="U_x = U_y = U_z, satisfying (27)-(29) (default 1.0875)")
+    g.add_argument("--top", type=positive_int, default=4, help="rows to print (default 4)")
+    g.add_argument("--out", default="out/grid.csv", help="CSV file (default out/grid.csv)")
+    g.set_defaults(func=cmd_grid)
+    tb = ts.add_parser("tables", help="Tables I-II and Figures 1-2")
+    tb.add_argument("--out", default="out/tables", help="output folder (default out/tables)")
+    tb.set_defaults(func=cmd_tables)
+    o = ts.add_parser("optimize", help="continuous optimisation of a u-NMPC certificate over (k1, k2, M)")
+    o.add_argument("--bound", choices=["paper", "lyapunov", "growth"], default="growth")
+    o.add_argument("--design", default="table_iv_u_nmpc", help="design file giving Q, R, U, vehicle "
+                                                              "(default: the packaged table_iv_u_nmpc)")
+    o.add_argument("--horizon", type=int_at_least(2), default=None,
+                   help="horizon to certify, >= 2 (default: the smallest possible)")
+    o.add_argument("--delta", choices=sorted(DELTA_CHOICES), default="exact",
+                   help="X_f level: largest admissible (exact) or δ of (34) (eq34; 'prop1' is its old name); "
+                        "the paper bound always uses (34)")
+    o.add_argument("--optimize-q", action="store_true", help="also scale Q = q Q_base, q in [1, --q-max]")
+    o.add_argument("--q-max", type=positive_float, default=100.0)
+    o.add_argument("--x0", nargs=6, type=finite_float, default=None, help="check whether x0 is covered (solves V_N(x0))")
+    o.add_argument("--validate", type=int_at_least(0), default=0, metavar="N",
+                   help="validate on N sampled states (solves u-NMPC)")
+    o.add_argument("--seed", type=int, default=0)
+    o.add_argument("--json", action="store_true")
+    o.set_defaults(func=cmd_optimize)
+    h = ts.add_parser("horizon", help="the three horizon certificates of a design file")
+    h.add_argument("design", help="design file (e.g. scenarios/table_iv_u_nmpc.toml) or a packaged name")
+    h.add_argument("--delta", choices=sorted(DELTA_CHOICES), default="exact")
+    h.add_argument("--N", type=int_at_least(2), default=None, help="horizon to examine, >= 2 (default: the design's)")
+    h.add_argument("--x0", nargs=6, type=finite_float, default=None)
+    h.add_argument("--json", action="store_true")
+    h.set_defaults(func=cmd_horizon)

@@ -1,0 +1,15 @@
+"""Input: design, vehicle and scenario files (TOML with ``base`` inheritance), the packaged data
+(:mod:`.resources`) and the scenario registry (:mod:`.scenarios`)."""
+
+from .._lazy import lazy_exports
+
+_EXPORTS = {
+    "read_toml": ".toml_files",
+    "data_dir": ".resources", "packaged_file": ".resources", "packaged_names": ".resources",
+    "load_spec": ".designs", "spec_from_dict": ".designs", "load_vehicle": ".designs",
+    "vehicle_from_dict": ".designs", "paper_values": ".designs",
+    "load_scenario": ".scenarios", "load_controller_config": ".scenarios", "scenario_path": ".scenarios",
+    "packaged_scenarios": ".scenarios",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

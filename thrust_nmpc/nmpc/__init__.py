@@ -1,0 +1,24 @@
+"""The NMPC layer: the problem description (:mod:`.problem`) apart from the objects that solve it
+(:mod:`.solver`, the backends of :mod:`.registry`), the Pyomo model factory (:mod:`.pyomo_model`),
+one result type and success rule (:mod:`.result`), one set of solver defaults (:mod:`.defaults`),
+one warm-start shift (:mod:`.warmstart`), and the :class:`Controller` of a user's loop.
+
+Names are imported lazily: Pyomo is loaded when a solver is built, not by ``import``.  Building
+any NMPC solver (or ``import thrust_nmpc.nmpc.backends``) registers the ``casadi_ipopt`` and
+``casadi_fatrop`` solvers with Pyomo's ``SolverFactory``."""
+
+from .._lazy import lazy_exports
+
+_EXPORTS = {
+    "Controller": ".controller", "StepInfo": ".controller",
+    "ControllerSettings": ".settings", "settings_from_dict": ".settings", "LAWS": ".settings", "POLICIES": ".settings",
+    "NMPCProblem": ".problem", "StateConstraints": ".problem", "check_terminal_set_in": ".problem",
+    "check_measurement": ".problem",
+    "build_model": ".pyomo_model", "set_measurement": ".pyomo_model", "plan": ".pyomo_model",
+    "warm_start": ".pyomo_model",
+    "NMPCSolver": ".solver", "SolveResult": ".result", "STATUSES": ".result",
+    "MODES": ".registry", "make_backend": ".registry", "register_backend": ".registry",
+    "registered_backends": ".registry",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

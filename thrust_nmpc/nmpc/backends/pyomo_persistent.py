@@ -1,0 +1,47 @@
+"""The generic ``persistent`` path for any ``SolverFactory`` solver without a dedicated backend:
+one Pyomo model per run, its mutable x0 and ψ updated and its variables warm-started from the
+shifted previous plan (:mod:`..warmstart`) before each solve."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..problem import NMPCProblem
+from ..pyomo_model import build_model, set_measurement, warm_start
+from ..result import SolveResult
+from ..solverfactory import get_solver, solve_model
+from ..warmstart import shift_plan
+from .rebuild import result_from_model
+
+
+class PyomoPersistentBackend:
+    name = "pyomo-persistent"
+
+    def __init__(self, problem: NMPCProblem, solver: str, options: dict):
+        t0 = time.perf_counter()
+        self.problem, self.solver = problem, solver
+        self.opt = get_solver(solver, options)
+        self.model = build_model(problem, np.zeros(6), 0.0)
+        self._last: SolveResult | None = None
+        self.setup_s = time.perf_counter() - t0
+
+    def reset(self) -> None:
+        self._last = None
+
+    def solve(self, x: np.ndarray, psi: float) -> SolveResult:
+        t0 = time.perf_counter()
+        m = self.model
+        set_measurement(m, x, psi)
+        if self._last is not None:
+            xs, us = shift_plan(self._last.x, self._last.u, psi, self.problem.design)
+            xs[0] = x
+            warm_start(m, xs, us)
+        t1 = time.perf_counter()
+        ok, status, iters, msg = solve_model(self.opt, self.solver, m)
+        t2 = time.perf_counter()
+        out = result_from_model(m, self.problem, ok, status, iters, msg, t1 - t0, t2 - t1)
+        if ok:
+            self._last = out
+        return out

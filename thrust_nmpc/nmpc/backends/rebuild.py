@@ -1,0 +1,45 @@
+"""The ``rebuild`` path (the paper's): a new Pyomo model at every solve, handed to any
+``SolverFactory`` solver.  Its timings are the ones to compare with the paper's Table V."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pyomo.environ as pyo
+
+from ..problem import NMPCProblem
+from ..pyomo_model import build_model, plan
+from ..result import SolveResult
+from ..solverfactory import get_solver, solve_model
+
+
+class RebuildBackend:
+    """Build, solve, read; nothing is kept between solves."""
+
+    name = "rebuild"
+
+    def __init__(self, problem: NMPCProblem, solver: str, options: dict):
+        self.problem, self.solver = problem, solver
+        self.opt = get_solver(solver, options)
+        self.setup_s = 0.0
+
+    def reset(self) -> None:
+        """Nothing to drop: every solve starts cold."""
+
+    def solve(self, x: np.ndarray, psi: float) -> SolveResult:
+        t0 = time.perf_counter()
+        m = build_model(self.problem, x, psi)
+        t1 = time.perf_counter()
+        ok, status, iters, msg = solve_model(self.opt, self.solver, m)
+        t2 = time.perf_counter()
+        return result_from_model(m, self.problem, ok, status, iters, msg, t1 - t0, t2 - t1)
+
+
+def result_from_model(m, problem: NMPCProblem, ok: bool, status: str, iters: int, msg: str,
+                      prepare_s: float, solve_s: float) -> SolveResult:
+    """The :class:`SolveResult` of a Pyomo model after :func:`~..solverfactory.solve_model`."""
+    xs, us = plan(m)
+    value = float(pyo.value(m.cost)) if ok else float("nan")
+    term = float(pyo.value(m.terminal_value)) if (ok and problem.terminal) else float("nan")
+    return SolveResult(ok, status, iters, us, xs, value, term, prepare_s, solve_s, msg)

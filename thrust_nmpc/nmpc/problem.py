@@ -1,0 +1,120 @@
+"""Description of the two NMPC problems, apart from the objects that solve them (as acados keeps
+``AcadosOcp`` apart from ``AcadosOcpSolver``).  numpy only.
+
+* NMPC-t (6)-(9): min Σ_{i<N} ℓ(x(i), u(i)) + F(x(N))  s.t. (7a) dynamics (1), (7b) u(i) ∈ U (4),
+  (7c) x(0) = x_k and x(N) ∈ X_f = {xᵀPx <= δ} (33).
+* u-NMPC (14)-(16): min Σ_{i<N} ℓ(x(i), u(i))  s.t. (15a)-(15c) (no terminal ingredients).
+
+Both optionally carry state constraints x(i) ∈ X (21), i = 1..N, with X a box or a polyhedron
+{x : H x <= h}; for NMPC-t, :func:`check_terminal_set_in` verifies X_f ⊆ X (Remark 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..certificates.design import Design
+from ..errors import ParameterError
+from ..linalg import as_finite_array
+
+
+@dataclass(frozen=True, eq=False)
+class StateConstraints:
+    """X = {x : H x <= h} of (21).  Build a box with :meth:`box`."""
+
+    H: np.ndarray
+    h: np.ndarray
+
+    def __post_init__(self):
+        H = as_finite_array("H", self.H)
+        if H.ndim != 2 or H.shape[1] != 6:
+            raise ParameterError(f"H has shape {H.shape}: expected (m, 6)")
+        h = as_finite_array("h", self.h, (H.shape[0],))
+        if np.any(h <= 0):
+            raise ParameterError(f"h={h.tolist()} must be > 0 so that X contains x_e = 0 in its interior (Remark 1)")
+        object.__setattr__(self, "H", H)
+        object.__setattr__(self, "h", h)
+
+    @classmethod
+    def box(cls, lower, upper) -> "StateConstraints":
+        """lower <= x <= upper (6-vectors; ±inf entries are dropped)."""
+        lo = np.asarray(lower, float).reshape(6)
+        up = np.asarray(upper, float).reshape(6)
+        if np.any(lo >= up):
+            raise ParameterError(f"box lower={lo.tolist()} must be < upper={up.tolist()}")
+        rows, rhs = [], []
+        for i in range(6):
+            if np.isfinite(up[i]):
+                rows.append(np.eye(6)[i]); rhs.append(up[i])
+            if np.isfinite(lo[i]):
+                rows.append(-np.eye(6)[i]); rhs.append(-lo[i])
+        return cls(np.array(rows), np.array(rhs))
+
+    def contains(self, x, tol: float = 1e-9) -> np.ndarray:
+        return np.all(np.asarray(x) @ self.H.T <= self.h + tol, axis=-1)
+
+
+def check_terminal_set_in(design: Design, X: StateConstraints) -> None:
+    """Raise unless X_f ⊆ X (Remark 1): max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j."""
+    s = design.terminal_set.support(X.H)
+    bad = np.flatnonzero(s > X.h)
+    if bad.size:
+        j = int(bad[0])
+        raise ParameterError(
+            f"X_f is not inside the state constraints X (Remark 1): row {j} of H gives "
+            f"max over X_f of H_j x = {s[j]:.6g} > h_j = {X.h[j]:.6g}; decrease the gains or δ")
+
+
+@dataclass(frozen=True, eq=False)
+class NMPCProblem:
+    """Description of one NMPC problem (6)-(9) or (14)-(16).
+
+    Attributes
+    ----------
+    design : Design
+        Certificate (P, δ) and spec (scheme, Q, R, vehicle, N).
+    N : int
+        Prediction horizon (defaults to ``design.spec.N``).
+    state_constraints : StateConstraints or None
+        X of (21), imposed on x(1..N).
+    """
+
+    design: Design
+    N: int | None = None
+    state_constraints: StateConstraints | None = None
+
+    def __post_init__(self):
+        N = self.design.spec.N if self.N is None else self.N
+        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
+            raise ParameterError(f"N={N!r} must be an integer >= 1")
+        object.__setattr__(self, "N", int(N))
+        if self.state_constraints is not None and self.terminal:
+            check_terminal_set_in(self.design, self.state_constraints)
+
+    @property
+    def terminal(self) -> bool:
+        """True for NMPC-t (terminal cost (9) and constraint (7c))."""
+        return self.design.spec.scheme == "nmpc-t"
+
+
+def check_measurement(x, psi, nx: int = 6) -> tuple[np.ndarray, float]:
+    """Validate a measurement (x_k, ψ_k): x a finite vector of ``nx`` states, ψ a finite angle in
+    [−π, π] (Section II-A).  Raises :class:`ParameterError` naming what is wrong."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"x={x!r} is not a numeric state vector") from None
+    if arr.shape != (nx,):
+        raise ParameterError(f"x has shape {arr.shape}: expected ({nx},) = [x, y, z, vx, vy, vz]"
+                             if nx == 6 else f"x has shape {arr.shape}: expected ({nx},)")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"x={arr.tolist()} has non-finite entries (nan or inf)")
+    try:
+        p = float(psi)
+    except (TypeError, ValueError):
+        raise ParameterError(f"psi={psi!r} is not a number") from None
+    if not np.isfinite(p) or not -np.pi <= p <= np.pi:
+        raise ParameterError(f"psi={psi!r} must be a finite yaw angle in [-π, π] rad")
+    return arr, p

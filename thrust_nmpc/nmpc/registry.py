@@ -1,0 +1,90 @@
+"""The registry of solve paths, keyed by (mode, solver).
+
+A backend is an object with ``name``, ``setup_s`` (one-off set-up before the first measurement),
+``solve(x, psi) -> SolveResult`` and ``reset()`` (drop the warm start); a factory makes it from
+``(problem, solver, options)``.  :func:`make_backend` looks up (mode, solver), then (mode, "*").
+Built in:
+
+=========================  =========================  ==============================================
+mode                       solver                     backend
+=========================  =========================  ==============================================
+``rebuild``                any ``SolverFactory`` name ``rebuild``: a new Pyomo model every solve
+``persistent``             ``cyipopt``                ``pynumero-cyipopt``: NL model written once,
+                                                      IPOPT through one cyipopt problem, warm start
+``persistent``             ``casadi_ipopt``,          ``casadi-compiled``: converted once to CasADi
+                           ``casadi_fatrop``
+``persistent``             any other name             ``pyomo-persistent``: one Pyomo model, mutable
+                                                      measurement, warm start, ``SolverFactory``
+=========================  =========================  ==============================================
+
+A new backend is one module and one :func:`register_backend` call.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Callable, Protocol
+
+import numpy as np
+
+from ..errors import ParameterError
+from .problem import NMPCProblem
+from .result import SolveResult
+
+MODES = ("rebuild", "persistent")
+
+
+class Backend(Protocol):
+    name: str
+    setup_s: float
+
+    def solve(self, x: np.ndarray, psi: float) -> SolveResult: ...
+
+    def reset(self) -> None: ...
+
+
+_BACKENDS: dict[tuple[str, str], str | Callable] = {
+    ("rebuild", "*"): "thrust_nmpc.nmpc.backends.rebuild:RebuildBackend",
+    ("persistent", "*"): "thrust_nmpc.nmpc.backends.pyomo_persistent:PyomoPersistentBackend",
+    ("persistent", "cyipopt"): "thrust_nmpc.nmpc.backends.pynumero:PynumeroBackend",
+    ("persistent", "casadi_ipopt"): "thrust_nmpc.nmpc.backends.casadi:CompiledBackend",
+    ("persistent", "casadi_fatrop"): "thrust_nmpc.nmpc.backends.casadi:CompiledBackend",
+}
+
+
+def register_backend(mode: str, solver: str, factory: str | Callable, *, replace: bool = False) -> None:
+    """Register ``factory(problem, solver, options) -> Backend`` for (mode, solver); ``solver="*"``
+    is the fallback of the mode; ``factory`` may be a "module:attribute" string (imported on use)."""
+    if mode not in MODES:
+        raise ParameterError(f"mode={mode!r} is not one of {MODES}")
+    key = (mode, solver)
+    if key in _BACKENDS and not replace:
+        raise ParameterError(f"a backend is already registered for mode={mode!r}, solver={solver!r} "
+                             "(pass replace=True to override it)")
+    _BACKENDS[key] = factory
+
+
+def registered_backends() -> dict[tuple[str, str], str]:
+    """(mode, solver) -> factory, for documentation and tests."""
+    return {k: (v if isinstance(v, str) else f"{v.__module__}:{v.__qualname__}") for k, v in _BACKENDS.items()}
+
+
+def _factory(mode: str, solver: str) -> Callable:
+    if mode not in MODES:
+        raise ParameterError(f"mode={mode!r} is not one of {MODES}")
+    entry = _BACKENDS.get((mode, solver), _BACKENDS.get((mode, "*")))
+    if entry is None:
+        raise ParameterError(f"no backend registered for mode={mode!r}, solver={solver!r}")
+    if isinstance(entry, str):
+        module, attr = entry.split(":")
+        entry = getattr(importlib.import_module(module), attr)
+    return entry
+
+
+def make_backend(problem: NMPCProblem, solver: str, options: dict, mode: str) -> Backend:
+    """The backend of (mode, solver) for ``problem``."""
+    if not isinstance(solver, str) or not solver:
+        raise ParameterError(f"solver={solver!r} must be a solver name (e.g. 'cyipopt')")
+    if not isinstance(options, dict):
+        raise ParameterError(f"solver_options={options!r} must be a mapping of option names to values")
+    return _factory(mode, solver)(problem, solver, dict(options))

@@ -1,0 +1,102 @@
+"""Settings of a :class:`~thrust_nmpc.nmpc.controller.Controller`: a frozen dataclass, each field
+documented below it, validated on construction (errors name the field and the condition).
+
+In a scenario file they are the ``[settings]`` table; ``Controller.from_file(path, **overrides)``
+and :meth:`ControllerSettings.replace` override single fields.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from ..errors import ParameterError
+
+LAWS = ("nmpc", "local")
+POLICIES = ("raise", "local", "shift")
+MODES = ("rebuild", "persistent")
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """How a controller computes its output (the what — Q, R, N, P, δ — is the design's)."""
+
+    law: str = "nmpc"
+    """``"nmpc"``: the design's scheme, NMPC-t (6)-(10) or u-NMPC (14)-(17); ``"local"``: the
+    feedback-linearisation law u_loc (22) alone (saturated onto U where it leaves it)."""
+
+    solver: str = "cyipopt"
+    """Solver name: anything ``pyomo.environ.SolverFactory`` knows, or a registered backend's
+    (``casadi_ipopt``, ``casadi_fatrop``); see :mod:`thrust_nmpc.nmpc.registry`."""
+
+    mode: str = "persistent"
+    """``"persistent"``: one model per controller, measurements written into it, warm-started
+    from the shifted previous plan (real time); ``"rebuild"``: a new Pyomo model every step (the
+    paper's way, kept to compare with its computing times)."""
+
+    solver_options: dict = field(default_factory=dict)
+    """Solver options merged over thrust_nmpc's defaults (:mod:`thrust_nmpc.nmpc.defaults`), e.g.
+    ``{"tol": 1e-10}``; fatrop's are named ``fatrop.NAME``."""
+
+    on_failure: str = "raise"
+    """What a step does when the solve fails (:mod:`thrust_nmpc.nmpc.result`): ``"raise"`` a
+    :class:`~thrust_nmpc.errors.SolveError`; ``"local"``: apply u_loc (22) when the state is in
+    X_f (33), where it is admissible, else raise; ``"shift"``: apply the next input of the last
+    converged plan while one is left, else raise.  An unconverged input is never returned."""
+
+    input_tolerance: float = 1e-7
+    """A converged input outside U (4) by at most this much (interior-point solvers may relax
+    bounds by ~1e-8, e.g. fatrop) is projected onto U and the distance reported in
+    ``last.u_projection``; farther outside, the solve counts as failed."""
+
+    delay_steps: int = 0
+    """Input delay d in sampling periods: the output of ``make_step`` at k reaches the vehicle at
+    k + d (Section VII-A: d = 1).  With d > 0 the controller solves from the state predicted by the
+    model through its own d queued outputs, not from the measurement itself (0: the paper's
+    uncompensated controller)."""
+
+    horizon: int | None = None
+    """Prediction horizon N; ``None``: the design's ``N``."""
+
+    def __post_init__(self):
+        if self.law not in LAWS:
+            raise ParameterError(f"law={self.law!r} is not one of {LAWS}")
+        if not isinstance(self.solver, str) or not self.solver.strip():
+            raise ParameterError(f"solver={self.solver!r} must be a solver name (e.g. 'cyipopt')")
+        if self.mode not in MODES:
+            raise ParameterError(f"mode={self.mode!r} is not one of {MODES}")
+        if not isinstance(self.solver_options, dict) or not all(isinstance(k, str) for k in self.solver_options):
+            raise ParameterError(f"solver_options={self.solver_options!r} must be a mapping of option names to values")
+        object.__setattr__(self, "solver_options", dict(self.solver_options))
+        if self.on_failure not in POLICIES:
+            raise ParameterError(f"on_failure={self.on_failure!r} is not one of {POLICIES}")
+        tol = self.input_tolerance
+        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol < 0:
+            raise ParameterError(f"input_tolerance={tol!r} must be a finite number >= 0")
+        d = self.delay_steps
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 0:
+            raise ParameterError(f"delay_steps={d!r} must be an integer >= 0")
+        object.__setattr__(self, "delay_steps", int(d))
+        N = self.horizon
+        if N is not None and (isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1):
+            raise ParameterError(f"horizon={N!r} must be an integer >= 1 (or None: the design's N)")
+
+    def replace(self, **changes) -> "ControllerSettings":
+        """A copy with some fields changed (validated again); an unknown field is an error."""
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ParameterError(f"unknown controller settings {sorted(unknown)}; "
+                                 f"allowed: {sorted(f.name for f in fields(self))}")
+        return replace(self, **changes)
+
+
+def settings_from_dict(data: dict, source: str = "settings", base: ControllerSettings | None = None) -> ControllerSettings:
+    """:class:`ControllerSettings` from a ``[settings]`` table (over ``base``, default the defaults)."""
+    if not isinstance(data, dict):
+        raise ParameterError(f"{source}: settings must be a table, got {type(data).__name__}")
+    try:
+        return (base or ControllerSettings()).replace(**data)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None

@@ -1,0 +1,71 @@
+"""Human-readable text of a certificate (used by ``thrust-nmpc certify``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..certificates.audit import AuditReport
+from ..certificates.design import Design, largest_equal_saturation, saturation_margins
+from ..linalg import eig_max, eig_min
+
+
+def _blocks(P: np.ndarray) -> str:
+    """P as the paper prints it when it has the block form [[a I3, b I3], [c I3, d I3]]."""
+    a, b, d = P[0, 0], P[0, 3], P[3, 3]
+    if np.allclose(P, np.kron([[a, b], [b, d]], np.eye(3)), atol=1e-9 * max(1, abs(P).max())):
+        return f"[[{a:.4f} I3, {b:.4f} I3], [{b:.4f} I3, {d:.4f} I3]]"
+    return np.array2string(P, precision=4, suppress_small=True)
+
+
+def certificate_text(d: Design, audit: AuditReport | None = None) -> str:
+    s = d.spec
+    v = s.vehicle
+    U_max, binding = largest_equal_saturation(v)
+    sm = saturation_margins(s.U, v)
+    lines = [
+        f"Certificate: {s.name}  [{s.scheme}, N = {s.N}]",
+        f"  vehicle      {v.name}: g = {v.g} m/s², Δt = {v.dt} s, T_limit = {v.T_limit} m/s², "
+        f"ε_c = {np.degrees(v.eps_c):.4g}°",
+        f"  gains (26)   K1 = {s.gains.K1.tolist()}, K2 = {s.gains.K2.tolist()}: satisfied",
+        f"  Prop. 1      U = {s.U.tolist()}; margins (27) {sm['(27)']:.4g}, (28) {sm['(28)']:.4g}, "
+        f"(29) {sm['(29)']:.4g}; largest equal U = {U_max:.6f}, bound by {binding}",
+        f"  P ({d.P_source})  {_blocks(d.P)}   λ(P) ∈ [{eig_min(d.P):.4f}, {eig_max(d.P):.4f}]",
+        f"               Lyapunov residual |A_clᵀPA_cl − P + M| = {d.lyapunov_residual:.3g}",
+        f"  r² (34)      {d.r2:.6f}",
+        f"  δ {d.delta_source:<10} {d.delta:.6f}   (largest δ inside Prop. 1's box: {d.delta_box_max:.6f})",
+        f"  ρ (36)       {d.rho:.6f}   (exact contraction on X_f: {d.rho_effective:.6f})",
+        f"  Γ (31)       λmax = {eig_max(d.Gamma):.6f}",
+        f"  Q* (40)      λmax = {eig_max(d.Q_star):.6f}",
+        f"  M ⪰ Q*       λmin(M − Q*) = {d.M_minus_Qstar:.6f}: "
+        + ("holds (Proposition 3, Assumption 1)" if d.assumption_1_holds else "FAILS (Proposition 3 not applicable)"),
+        f"  c, γ (43)    c = {d.c:.6f}, γ = {d.gamma:.6f}  (γ1 = {d.gamma1:.6f}, γ2 = {d.gamma2:.6f}, (50))",
+        f"  N0 (20)      {d.N0:.4f}  ->  smallest certified horizon {d.N_min}; horizon N = {s.N} "
+        + ("reaches it" if d.horizon_certified else "does not reach it"),
+    ]
+    if audit is not None:
+        lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ ∈ [−π, π], "
+                     "worst margins:")
+        for c in audit.checks:
+            tag = "ok " if c.passed else ("FAIL" if c.required else "info")
+            lines.append(f"    [{tag}] {c.statement:<46} {c.worst_margin: .4e}  at ψ = {c.worst_psi:+.3f}")
+    lines.append(f"  verdict      {verdict(d, audit)[1]}")
+    return "\n".join(lines)
+
+
+def verdict(d: Design, audit: AuditReport | None = None, N: int | None = None) -> tuple[bool, str]:
+    """(certified, text) of a design at horizon ``N`` (default the spec's): NMPC-t needs M ⪰ Q*
+    (Proposition 3, Theorem 1); u-NMPC needs N >= N0 of (20) (Proposition 4, Theorem 2); a failed
+    audit (when given) withdraws either."""
+    s = d.spec
+    N = s.N if N is None else N
+    if s.scheme == "nmpc-t":
+        ok = d.assumption_1_holds
+        text = ("CERTIFIED (Theorem 1)" if ok else
+                f"NOT CERTIFIED: M ⪰ Q* fails (λmin(M − Q*) = {d.M_minus_Qstar:.4g} < 0, Proposition 3)")
+    else:
+        ok = N >= d.N0
+        text = ("CERTIFIED (Theorem 2, for V_N(x0) <= cγ)" if ok
+                else f"NOT CERTIFIED by (20): N = {N} < N0 = {d.N0:.2f}")
+    if audit is not None and not audit.passed:
+        ok, text = False, text + "; AUDIT FAILED"
+    return ok, text

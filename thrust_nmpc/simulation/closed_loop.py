@@ -1,0 +1,181 @@
+"""Receding-horizon closed loops (11) and (18), and u_loc alone (Scenario 4): a thin loop over any
+plant that follows the plant protocol (:mod:`.plant`)::
+
+    for k in range(steps):
+        x, psi = plant.measure(k)
+        u = controller.make_step(x, psi)       # thrust_nmpc.Controller
+        plant.advance(k, u)
+        log(controller.last)
+
+:func:`run_closed_loop` is a pure function of (scenario, x0, options) — all picklable data — that
+builds its own controller and (unless one is given) its own plant, and returns a
+:class:`ClosedLoopResult`: a pandas DataFrame with one row per step k (the true state at t = kΔt,
+the input applied from t, V(x_k), x*(N|k)ᵀPx*(N|k), the solver status and iterations, the wall
+times and the action taken) and a last row with the final state.  A failed solve that the
+controller's policy cannot handle stops the run (``stopped`` says why; the log is kept); Ctrl-C
+raises :class:`~thrust_nmpc.errors.RunInterrupted` carrying the partial result.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..errors import ParameterError, RunInterrupted, SimulationError, SolveError
+from ..linalg import as_finite_array
+from ..nmpc.controller import Controller, StepInfo
+from .plant import PlantSettings, make_plant
+from .scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+STATE_COLUMNS = ["x", "y", "z", "vx", "vy", "vz"]
+INPUT_COLUMNS = ["T", "phi", "theta"]
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Settings of :func:`run_closed_loop` that are not the controller's (those are
+    ``Scenario.settings``; change them with :meth:`Scenario.with_settings`).
+
+    Attributes
+    ----------
+    steps : int or None
+        Override of ``Scenario.steps`` (an integer >= 1).
+    progress : bool
+        Log one INFO line per step (logger ``thrust_nmpc.simulation.closed_loop``).
+    plant : PlantSettings or None
+        Override of ``Scenario.plant`` (None keeps the scenario's).
+    """
+
+    steps: int | None = None
+    progress: bool = False
+    plant: PlantSettings | None = None
+
+    def __post_init__(self):
+        s = self.steps
+        if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1):
+            raise ParameterError(f"steps={s!r} must be an integer >= 1 (or None: the scenario's)")
+        if self.plant is not None and not isinstance(self.plant, PlantSettings):
+            raise ParameterError(f"plant={self.plant!r} must be PlantSettings or None")
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopResult:
+    """Log of a closed-loop run.
+
+    ``log`` columns: k, t, x, y, z, vx, vy, vz (true state at t), T, phi, theta (command applied
+    from t), psi (yaw used by the controller), V, terminal_value, delta, status, iterations,
+    action, prepare_s, solve_s, total_s, u_projection; with a detailed plant log (the simulated
+    plant of Section VII, or any plant without ``detailed_log = False``) also x_meas … vz_meas,
+    T_computed, phi_computed, theta_computed (the controller's output at k, applied by the plant
+    after its own latency), the plant's extra columns (yaw_true, delay_steps) and
+    ``compensated_steps`` (the controller's own delay model).  ``stopped`` is None for a complete
+    run, else the reason.  ``setup_s`` is the one-off set-up of the solver, before the first step;
+    ``backend`` names the solve path."""
+
+    scenario: str
+    controller: str
+    log: pd.DataFrame
+    stopped: str | None = None
+    setup_s: float = 0.0
+    backend: str = ""
+
+    @property
+    def completed(self) -> bool:
+        return self.stopped is None
+
+    @property
+    def states(self) -> np.ndarray:
+        return self.log[STATE_COLUMNS].to_numpy()
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """Applied inputs (rows with an input)."""
+        return self.log[INPUT_COLUMNS].dropna().to_numpy()
+
+    def to_csv(self, path) -> None:
+        self.log.to_csv(path, index=False)
+
+
+def _row(k: int, dt: float, x_true, applied, info: StepInfo | None, delta: float, detailed: bool,
+         extra: dict) -> dict:
+    r = {"k": k, "t": k * dt, **dict(zip(STATE_COLUMNS, map(float, x_true)))}
+    r.update(dict(zip(INPUT_COLUMNS, map(float, applied))) if applied is not None
+             else {c: np.nan for c in INPUT_COLUMNS})
+    if info is None:                                     # the final row
+        r.update(psi=np.nan, V=np.nan, terminal_value=np.nan, delta=delta, status="final", iterations=0,
+                 action="final", prepare_s=0.0, solve_s=0.0, total_s=0.0, u_projection=0.0)
+    else:
+        r.update(psi=info.psi, V=info.value, terminal_value=info.terminal_value, delta=delta,
+                 status=info.status, iterations=info.iterations, action=info.action,
+                 prepare_s=info.prepare_s, solve_s=info.solve_s, total_s=info.total_s,
+                 u_projection=info.u_projection)
+    if detailed:
+        xm = info.x_measured if info is not None else np.full(6, np.nan)
+        r.update({f"{c}_meas": float(v) for c, v in zip(STATE_COLUMNS, xm)})
+        u = info.u if info is not None else np.full(3, np.nan)
+        r.update({f"{c}_computed": float(v) for c, v in zip(INPUT_COLUMNS, u)})
+        r.update(extra)
+    return r
+
+
+def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = None, *,
+                    plant=None) -> ClosedLoopResult:
+    """Simulate ``scenario`` from ``x0`` (default ``scenario.x0``) under ``options``.
+
+    ``plant``: any object following the plant protocol (:mod:`.plant`); default: the package's
+    plant for ``options.plant`` or ``scenario.plant`` (the nominal model (1) when both are None)."""
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario={scenario!r} must be a Scenario")
+    opts = options or RunOptions()
+    if not isinstance(opts, RunOptions):
+        raise ParameterError(f"options={opts!r} must be RunOptions")
+    d = scenario.design
+    veh = d.spec.vehicle
+    x_init = scenario.x0 if x0 is None else as_finite_array("x0", x0, (6,))
+    steps = scenario.steps if opts.steps is None else opts.steps
+    if plant is None:
+        plant = make_plant(opts.plant if opts.plant is not None else scenario.plant, veh, scenario.psi, steps)
+    ctrl = Controller(d, scenario.settings, state_constraints=scenario.state_constraints)
+    detailed = bool(getattr(plant, "detailed_log", True))
+    columns = getattr(plant, "log_columns", None)
+    plant.reset(x_init)
+    rows, stopped = [], None
+
+    def extra(k):
+        out = dict(columns(k)) if columns is not None else {}
+        out["compensated_steps"] = ctrl.settings.delay_steps
+        return out
+
+    k = 0
+    try:
+        for k in range(steps):
+            x_true = np.array(plant.state, float)
+            x_meas, psi = plant.measure(k)
+            try:
+                u = ctrl.make_step(x_meas, psi)
+                applied = plant.advance(k, u)
+            except (SolveError, SimulationError) as exc:    # the log keeps the step that stopped the run
+                rows.append(_row(k, veh.dt, x_true, None, ctrl.last, d.delta, detailed, extra(k)))
+                stopped = str(exc)
+                break
+            info = ctrl.last
+            rows.append(_row(k, veh.dt, x_true, applied, info, d.delta, detailed, extra(k)))
+            if opts.progress:
+                log.info("[%s] k=%3d t=%5.1fs |p|=%.4f %s it=%d %.1f ms", scenario.name, k, k * veh.dt,
+                         np.linalg.norm(x_true[:3]), info.status, info.iterations, info.total_s * 1e3)
+        else:
+            rows.append(_row(steps, veh.dt, np.array(plant.state, float), None, None, d.delta, detailed,
+                             extra(steps)))
+    except KeyboardInterrupt:
+        partial = ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows),
+                                   f"interrupted at k={k}", ctrl.setup_s, ctrl.backend)
+        raise RunInterrupted(f"{scenario.name}: interrupted at k={k}", partial) from None
+    if stopped is not None:
+        log.warning("[%s] stopped: %s", scenario.name, stopped)
+    return ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows), stopped,
+                            ctrl.setup_s, ctrl.backend)

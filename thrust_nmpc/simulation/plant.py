@@ -1,0 +1,247 @@
+"""Plants: what :func:`~thrust_nmpc.simulation.closed_loop.run_closed_loop` drives.
+
+**The plant protocol** (:class:`Plant`): any object with
+
+* ``reset(x0)`` — start from the state x0;
+* ``measure(k) -> (x, psi)`` — the measured state and yaw at t = kΔt;
+* ``advance(k, u) -> u_applied`` — take the command ``u`` computed at step k and move the vehicle
+  to t = (k+1)Δt; return the command it actually received over [kΔt, (k+1)Δt) (a vehicle with an
+  input latency receives an earlier one);
+* ``state`` — the true state now (what the log records; a real vehicle gives its estimate);
+* optionally ``log_columns(k) -> dict`` (extra columns of the log at step k) and
+  ``detailed_log`` (False: no measured/computed columns, as for the nominal model).
+
+Another simulator plugs in by implementing these (``run_closed_loop(scenario, plant=my_plant)``);
+a plant built by the package from data is picklable, so a closed loop can run on a worker.
+
+:class:`NominalPlant` is the model (1) itself.  :class:`SimulatedPlant` is richer, for the
+experimental conditions of Section VII in simulation.  Between samples the continuous translational dynamics behind (1)-(3),
+
+    ṗ = v,   v̇ = a_ψ(t)(T_a, φ_a, θ_a)      (a_ψ from :func:`thrust_nmpc.dynamics.acceleration`),
+
+are integrated with ``scipy.integrate.solve_ivp``, where
+
+* the inner attitude loop tracks the commanded roll and pitch as first-order lags,
+  τ φ̇_a = φ_c − φ_a and τ θ̇_a = θ_c − θ_a (``attitude_tau``; 0 = ideal tracking);
+* the thrust is T_a = ``thrust_gain`` · T_c (model mismatch; 1 = none);
+* the yaw ψ(t) is not constant: a seeded random walk sampled at the sampling instants and
+  linearly interpolated in between (``yaw_model="random_walk"``, ``yaw_rate_std`` in rad/√s), or
+  ψ(t) = ψ0 + A sin(2πt/period) (``"sinusoid"``), or constant;
+* the measurement adds seeded Gaussian noise (``noise_std``: position, velocity, yaw);
+* the input computed from x_k is applied from k + ``delay_steps`` (Section VII-A: one step;
+  before the first computed input arrives the vehicle hovers, u = u_e).
+
+Commands are held constant over a sample.  With every mismatch at zero the integration of the
+first two equations over Δt with constant acceleration is exactly (1) (the paper obtained (1) by
+RK4, which is exact here); :func:`zero_mismatch` settings reproduce (1) to the integration
+tolerance (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+from ..errors import ParameterError, SimulationError
+from ..model.dynamics import acceleration, step
+from ..model.vehicle import Vehicle
+
+YAW_MODELS = ("constant", "random_walk", "sinusoid")
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """The plant protocol (module doc)."""
+
+    state: np.ndarray
+
+    def reset(self, x0) -> None: ...
+
+    def measure(self, k: int) -> tuple[np.ndarray, float]: ...
+
+    def advance(self, k: int, u_command) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Mismatches of the simulated vehicle (all zero = the nominal model (1)).
+
+    Attributes
+    ----------
+    attitude_tau : float
+        Time constant [s] of the inner attitude loop (first-order lag on φ, θ); 0 = ideal.
+    thrust_gain : float
+        Applied thrust / commanded thrust (1 = no mismatch).
+    delay_steps : int
+        Input delay in sampling periods (Section VII-A: 1).
+    yaw_model : {"constant", "random_walk", "sinusoid"}
+        How the true yaw evolves.
+    yaw0 : float
+        Initial yaw [rad].
+    yaw_rate_std : float
+        Random-walk intensity [rad/√s].
+    yaw_amplitude, yaw_period : float
+        Sinusoid amplitude [rad] and period [s].
+    noise_std : tuple(float, float, float)
+        Standard deviations of the measurement noise on position [m], velocity [m/s], yaw [rad].
+    seed : int
+        Seed of the yaw random walk and of the measurement noise.
+    rtol, atol : float
+        Tolerances of ``solve_ivp``.
+    """
+
+    attitude_tau: float = 0.0
+    thrust_gain: float = 1.0
+    delay_steps: int = 0
+    yaw_model: str = "constant"
+    yaw0: float = 0.0
+    yaw_rate_std: float = 0.0
+    yaw_amplitude: float = 0.0
+    yaw_period: float = 4.0
+    noise_std: tuple = (0.0, 0.0, 0.0)
+    seed: int = 0
+    rtol: float = 1e-10
+    atol: float = 1e-12
+
+    def __post_init__(self):
+        for name in ("attitude_tau", "thrust_gain", "yaw0", "yaw_rate_std", "yaw_amplitude", "yaw_period", "rtol", "atol"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise ParameterError(f"{name}={v!r} must be a finite number")
+        if self.attitude_tau < 0:
+            raise ParameterError(f"attitude_tau={self.attitude_tau} must be >= 0")
+        if self.thrust_gain <= 0:
+            raise ParameterError(f"thrust_gain={self.thrust_gain} must be > 0")
+        if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer)) or self.delay_steps < 0:
+            raise ParameterError(f"delay_steps={self.delay_steps!r} must be an integer >= 0")
+        if self.yaw_model not in YAW_MODELS:
+            raise ParameterError(f"yaw_model={self.yaw_model!r} is not one of {YAW_MODELS}")
+        if self.yaw_rate_std < 0 or self.yaw_period <= 0:
+            raise ParameterError("yaw_rate_std must be >= 0 and yaw_period > 0")
+        ns = tuple(float(v) for v in np.broadcast_to(np.asarray(self.noise_std, float), (3,)))
+        if any(v < 0 or not math.isfinite(v) for v in ns):
+            raise ParameterError(f"noise_std={self.noise_std!r} must be three finite numbers >= 0")
+        object.__setattr__(self, "noise_std", ns)
+        object.__setattr__(self, "delay_steps", int(self.delay_steps))
+
+    @property
+    def nominal(self) -> bool:
+        return (self.attitude_tau == 0 and self.thrust_gain == 1 and self.delay_steps == 0
+                and self.yaw_model == "constant" and not any(self.noise_std))
+
+
+def zero_mismatch(yaw0: float = 0.0) -> PlantSettings:
+    return PlantSettings(yaw0=yaw0)
+
+
+class SimulatedPlant:
+    """The simulated vehicle of Section VII (module doc), following the plant protocol."""
+
+    detailed_log = True
+
+    def __init__(self, vehicle: Vehicle, settings: PlantSettings, steps: int):
+        self.vehicle, self.s = vehicle, settings
+        self.rng_yaw = np.random.default_rng([settings.seed, 1])
+        self.rng_noise = np.random.default_rng([settings.seed, 2])
+        dt = vehicle.dt
+        t = np.arange(steps + 2) * dt
+        if settings.yaw_model == "random_walk":
+            inc = self.rng_yaw.normal(0.0, settings.yaw_rate_std * math.sqrt(dt), steps + 1)
+            self.yaw_samples = settings.yaw0 + np.r_[0.0, np.cumsum(inc)]
+        elif settings.yaw_model == "sinusoid":
+            self.yaw_samples = settings.yaw0 + settings.yaw_amplitude * np.sin(2 * np.pi * t / settings.yaw_period)
+        else:
+            self.yaw_samples = np.full(steps + 2, settings.yaw0)
+        self.pending: list[np.ndarray] = []
+
+    def reset(self, x0) -> None:
+        self.state = np.asarray(x0, float).copy()
+        self.att = np.zeros(2)             # actual (φ, θ) of the inner loop, starting level
+        self.pending = [self.vehicle.u_e.copy() for _ in range(self.s.delay_steps)]
+
+    def log_columns(self, k: int) -> dict:
+        return {"yaw_true": self.yaw(k * self.vehicle.dt), "delay_steps": self.s.delay_steps}
+
+    def yaw(self, t: float) -> float:
+        """True yaw at time t (linear between samples for the random walk)."""
+        dt = self.vehicle.dt
+        if self.s.yaw_model == "sinusoid":
+            return float(self.s.yaw0 + self.s.yaw_amplitude * math.sin(2 * math.pi * t / self.s.yaw_period))
+        k = min(int(t // dt), len(self.yaw_samples) - 2)
+        w = t / dt - k
+        return float((1 - w) * self.yaw_samples[k] + w * self.yaw_samples[k + 1])
+
+    def measure(self, k: int) -> tuple[np.ndarray, float]:
+        """Measured state and yaw at sample k (seeded noise)."""
+        sp, sv, sy = self.s.noise_std
+        noise = np.r_[self.rng_noise.normal(0, sp, 3) if sp else np.zeros(3),
+                      self.rng_noise.normal(0, sv, 3) if sv else np.zeros(3)]
+        yaw_noise = self.rng_noise.normal(0, sy) if sy else 0.0
+        return self.state + noise, self.yaw(k * self.vehicle.dt) + yaw_noise
+
+    def advance(self, k: int, u_command) -> np.ndarray:
+        """Queue ``u_command`` (computed at k), apply the command due at k over [kΔt, (k+1)Δt)
+        and return that command (what the vehicle's inner loop received; its thrust is then
+        scaled by ``thrust_gain`` and its attitude tracked with the lag)."""
+        self.pending.append(np.asarray(u_command, float).copy())
+        u = self.pending.pop(0)
+        veh, s = self.vehicle, self.s
+        T = s.thrust_gain * u[0]
+        t0, t1 = k * veh.dt, (k + 1) * veh.dt
+        if s.attitude_tau == 0:
+            self.att = u[1:].copy()
+
+        def rhs(t, z):
+            if s.attitude_tau > 0:
+                phi, th = z[6], z[7]
+            else:
+                phi, th = u[1], u[2]
+            a = acceleration(T, phi, th, self.yaw(t), veh.g, sin=math.sin, cos=math.cos)
+            dz = [z[3], z[4], z[5], a[0], a[1], a[2]]
+            if s.attitude_tau > 0:
+                dz += [(u[1] - z[6]) / s.attitude_tau, (u[2] - z[7]) / s.attitude_tau]
+            return dz
+        z0 = np.r_[self.state, self.att] if s.attitude_tau > 0 else self.state
+        sol = solve_ivp(rhs, (t0, t1), z0, method="DOP853", rtol=s.rtol, atol=s.atol)
+        if not sol.success:
+            raise SimulationError(f"plant integration failed at k={k}: {sol.message}")
+        z = sol.y[:, -1]
+        self.state = z[:6].copy()
+        if s.attitude_tau > 0:
+            self.att = z[6:8].copy()
+        return u.copy()
+
+
+class NominalPlant:
+    """The discrete model (1) itself, with constant yaw and exact measurements."""
+
+    detailed_log = False
+
+    def __init__(self, vehicle: Vehicle, psi: float):
+        self.vehicle, self.psi = vehicle, float(psi)
+
+    def reset(self, x0) -> None:
+        self.state = np.asarray(x0, float).copy()
+
+    def measure(self, k: int) -> tuple[np.ndarray, float]:
+        return self.state.copy(), self.psi
+
+    def advance(self, k: int, u_command) -> np.ndarray:
+        u = np.asarray(u_command, float)
+        self.state = step(self.state, u, self.psi, self.vehicle)
+        return u.copy()
+
+
+def make_plant(settings: PlantSettings | None, vehicle: Vehicle, psi: float, steps: int):
+    """The package's plant for ``settings``: the nominal model (1) with constant yaw ``psi`` when
+    None, else :class:`SimulatedPlant` (``steps`` sizes its yaw record)."""
+    if settings is None:
+        return NominalPlant(vehicle, psi)
+    if not isinstance(settings, PlantSettings):
+        raise ParameterError(f"plant={settings!r} must be PlantSettings or None")
+    return SimulatedPlant(vehicle, settings, steps)
