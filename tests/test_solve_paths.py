@@ -127,7 +127,7 @@ class _OutsideU:
     def reset(self):
         pass
 
-    def solve(self, x, psi):
+    def solve(self, x, psi, guess=None):
         N = self.problem.N
         u = np.tile(self.problem.design.spec.vehicle.u_e, (N, 1))
         u[0, 1] = self.problem.design.spec.vehicle.eps_c + type(self).gap

@@ -36,8 +36,7 @@ import numpy as np
 
 from ..certificates.design import ControllerSpec, Design, certify
 from ..errors import ParameterError, SolveError
-from ..model.dynamics import step as model_step
-from ..model.local_controller import u_loc
+from .prediction import PredictionModel, TranslationalModel
 from .problem import NMPCProblem, StateConstraints, check_measurement
 from .settings import ControllerSettings
 
@@ -116,10 +115,12 @@ class Controller:
         Solver, mode, failure policy, input delay, ... (defaults: :class:`ControllerSettings`).
     state_constraints : StateConstraints, optional
         X of (21) on x(1..N).
+    model : PredictionModel, optional
+        The prediction model (:mod:`.prediction`); default the paper's (1)-(3).
     """
 
     def __init__(self, design: Design | ControllerSpec, settings: ControllerSettings | None = None, *,
-                 state_constraints: StateConstraints | None = None):
+                 state_constraints: StateConstraints | None = None, model: PredictionModel | None = None):
         if isinstance(design, ControllerSpec):
             design = certify(design)
         if not isinstance(design, Design):
@@ -131,10 +132,14 @@ class Controller:
         self.vehicle = design.spec.vehicle
         self.problem: NMPCProblem | None = None
         self.solver = None
+        if model is None:
+            model = TranslationalModel(self.vehicle, design.spec.gains)
+        self.model = model
         if settings.law == "nmpc":
             from .solver import NMPCSolver
-            self.problem = NMPCProblem(design, N=settings.horizon, state_constraints=state_constraints)
-            self.solver = NMPCSolver(self.problem, settings.solver, settings.solver_options, settings.mode)
+            self.problem = NMPCProblem(design, N=settings.horizon, state_constraints=state_constraints, model=model)
+            self.solver = NMPCSolver(self.problem, settings.solver, settings.solver_options, settings.mode,
+                                     settings.restarts)
         self.last: StepInfo | None = None
         self.reset()
 
@@ -188,23 +193,29 @@ class Controller:
             self.solver.reset()
 
     # ------------------------------------------------------------------ the step
+    @property
+    def nx(self) -> int:
+        """Dimension of the state ``make_step`` expects."""
+        return self.model.nx
+
     def predict(self, x: np.ndarray, psi: float) -> np.ndarray:
-        """The state when the next output arrives: x propagated by (1) through the queued outputs."""
+        """The state when the next output arrives: x propagated by the prediction model through the
+        queued outputs."""
         for u in self._queue:
-            x = model_step(x, u, psi, self.vehicle)
+            x = self.model.step(x, u, psi)
         return x
 
     def make_step(self, x, psi: float = 0.0) -> np.ndarray:
         """The output for the measurement (x_k, ψ_k): [T, φ, θ] ∈ U (4) (module doc)."""
         t0 = time.perf_counter()
-        x, psi = check_measurement(x, psi, 6)
+        x, psi = check_measurement(x, psi, self.nx)
         x_hat = self.predict(x, psi)
         veh = self.vehicle
         info = dict(status="n/a", success=False, iterations=0, value=np.nan, terminal_value=np.nan,
                     u_solver=_NAN3, u_projection=0.0, prepare_s=0.0, solve_s=0.0,
                     x_plan=np.empty((0, 6)), u_plan=np.empty((0, 3)), message="")
         if self.solver is None:
-            u = u_loc(x_hat, self.design.spec.gains, psi, veh)
+            u = self.model.local_input(x_hat, psi)
             action = "local"
             if not veh.contains_input(u, tol=1e-12):
                 u, action = veh.saturate(u), "local-saturated"
@@ -241,7 +252,7 @@ class Controller:
             E = self.design.terminal_set
             if E.contains(x_hat):
                 log.warning("%s; applying u_loc (22) (x in X_f)", why)
-                return u_loc(x_hat, self.design.spec.gains, psi, veh), "local (solve failed)"
+                return self.model.local_input(x_hat, psi), "local (solve failed)"
             why += (f"; the 'local' policy cannot act: the state is outside X_f "
                     f"(xᵀPx = {float(E.value(x_hat)):.4g} > δ = {E.level:.4g})")
         elif s.on_failure == "shift":

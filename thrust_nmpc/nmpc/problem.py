@@ -18,6 +18,7 @@ import numpy as np
 from ..certificates.design import Design
 from ..errors import ParameterError
 from ..linalg import as_finite_array
+from .prediction import PredictionModel, TranslationalModel
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,27 +30,35 @@ class StateConstraints:
 
     def __post_init__(self):
         H = as_finite_array("H", self.H)
-        if H.ndim != 2 or H.shape[1] != 6:
-            raise ParameterError(f"H has shape {H.shape}: expected (m, 6)")
+        if H.ndim != 2 or H.shape[0] < 1:
+            raise ParameterError(f"H has shape {H.shape}: expected (m, nx) with m >= 1 rows")
         h = as_finite_array("h", self.h, (H.shape[0],))
         if np.any(h <= 0):
             raise ParameterError(f"h={h.tolist()} must be > 0 so that X contains x_e = 0 in its interior (Remark 1)")
         object.__setattr__(self, "H", H)
         object.__setattr__(self, "h", h)
 
+    @property
+    def nx(self) -> int:
+        return self.H.shape[1]
+
     @classmethod
     def box(cls, lower, upper) -> "StateConstraints":
-        """lower <= x <= upper (6-vectors; ±inf entries are dropped)."""
-        lo = np.asarray(lower, float).reshape(6)
-        up = np.asarray(upper, float).reshape(6)
+        """lower <= x <= upper (vectors of the state's length; ±inf entries are dropped)."""
+        lo, up = np.asarray(lower, float).ravel(), np.asarray(upper, float).ravel()
+        if lo.shape != up.shape or np.isnan(lo).any() or np.isnan(up).any():
+            raise ParameterError(f"box lower={lo.tolist()} and upper={up.tolist()} must be vectors of one length, no nan")
         if np.any(lo >= up):
             raise ParameterError(f"box lower={lo.tolist()} must be < upper={up.tolist()}")
+        n = len(lo)
         rows, rhs = [], []
-        for i in range(6):
+        for i in range(n):
             if np.isfinite(up[i]):
-                rows.append(np.eye(6)[i]); rhs.append(up[i])
+                rows.append(np.eye(n)[i]); rhs.append(up[i])
             if np.isfinite(lo[i]):
-                rows.append(-np.eye(6)[i]); rhs.append(-lo[i])
+                rows.append(-np.eye(n)[i]); rhs.append(-lo[i])
+        if not rows:
+            raise ParameterError("box: every bound is infinite (no constraint)")
         return cls(np.array(rows), np.array(rhs))
 
     def contains(self, x, tol: float = 1e-9) -> np.ndarray:
@@ -74,29 +83,73 @@ class NMPCProblem:
     Attributes
     ----------
     design : Design
-        Certificate (P, δ) and spec (scheme, Q, R, vehicle, N).
+        Certificate (P, δ) and spec (scheme, Q, R, vehicle, N); its matrices have the prediction
+        model's state dimension.
     N : int
         Prediction horizon (defaults to ``design.spec.N``).
     state_constraints : StateConstraints or None
         X of (21), imposed on x(1..N).
+    model : PredictionModel or None
+        The prediction model (:mod:`.prediction`); None: the paper's (1)-(3),
+        :class:`~.prediction.TranslationalModel` with the design's gains.
     """
 
     design: Design
     N: int | None = None
     state_constraints: StateConstraints | None = None
+    model: PredictionModel | None = None
 
     def __post_init__(self):
         N = self.design.spec.N if self.N is None else self.N
         if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
             raise ParameterError(f"N={N!r} must be an integer >= 1")
         object.__setattr__(self, "N", int(N))
-        if self.state_constraints is not None and self.terminal:
-            check_terminal_set_in(self.design, self.state_constraints)
+        if self.model is None:
+            object.__setattr__(self, "model", TranslationalModel(self.design.spec.vehicle, self.design.spec.gains))
+        nx = self.model.nx
+        for name, mat in (("Q", self.Q), ("P", self.P)):
+            if mat.shape != (nx, nx):
+                raise ParameterError(f"design {name} has shape {mat.shape}; the prediction model "
+                                     f"{self.model.name!r} has {nx} states")
+        X = self.state_constraints
+        if X is not None:
+            if X.nx != nx:
+                raise ParameterError(f"state_constraints act on {X.nx} states; the prediction model has {nx}")
+            if self.terminal:
+                check_terminal_set_in(self.design, X)
 
     @property
     def terminal(self) -> bool:
         """True for NMPC-t (terminal cost (9) and constraint (7c))."""
         return self.design.spec.scheme == "nmpc-t"
+
+    @property
+    def nx(self) -> int:
+        return self.model.nx
+
+    @property
+    def vehicle(self):
+        return self.design.spec.vehicle
+
+    @property
+    def Q(self) -> np.ndarray:
+        """Stage-cost state weight of (8)."""
+        return self.design.spec.Q
+
+    @property
+    def R(self) -> np.ndarray:
+        """Stage-cost input weight of (8)."""
+        return self.design.spec.R
+
+    @property
+    def P(self) -> np.ndarray:
+        """Terminal weight of (9) and shape of X_f (33)."""
+        return self.design.P
+
+    @property
+    def delta(self) -> float:
+        """Level of X_f (33)."""
+        return self.design.delta
 
 
 def check_measurement(x, psi, nx: int = 6) -> tuple[np.ndarray, float]:

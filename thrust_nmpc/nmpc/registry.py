@@ -1,7 +1,8 @@
 """The registry of solve paths, keyed by (mode, solver).
 
 A backend is an object with ``name``, ``setup_s`` (one-off set-up before the first measurement),
-``solve(x, psi) -> SolveResult`` and ``reset()`` (drop the warm start); a factory makes it from
+``solve(x, psi, guess=None) -> SolveResult`` (``guess``: an initial (x(0..N), u(0..N-1)) replacing
+the warm start, for restarts) and ``reset()`` (drop the warm start); a factory makes it from
 ``(problem, solver, options)``.  :func:`make_backend` looks up (mode, solver), then (mode, "*").
 Built in:
 
@@ -38,7 +39,7 @@ class Backend(Protocol):
     name: str
     setup_s: float
 
-    def solve(self, x: np.ndarray, psi: float) -> SolveResult: ...
+    def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult: ...
 
     def reset(self) -> None: ...
 

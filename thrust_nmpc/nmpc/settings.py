@@ -60,6 +60,10 @@ class ControllerSettings:
     horizon: int | None = None
     """Prediction horizon N; ``None``: the design's ``N``."""
 
+    restarts: int = 2
+    """Cold restarts of a failed solve from perturbed starts before the failure policy acts
+    (:mod:`thrust_nmpc.nmpc.solver`): a symmetric start can sit on a saddle of the NLP."""
+
     def __post_init__(self):
         if self.law not in LAWS:
             raise ParameterError(f"law={self.law!r} is not one of {LAWS}")
@@ -79,6 +83,10 @@ class ControllerSettings:
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 0:
             raise ParameterError(f"delay_steps={d!r} must be an integer >= 0")
         object.__setattr__(self, "delay_steps", int(d))
+        r = self.restarts
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+            raise ParameterError(f"restarts={r!r} must be an integer >= 0")
+        object.__setattr__(self, "restarts", int(r))
         N = self.horizon
         if N is not None and (isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1):
             raise ParameterError(f"horizon={N!r} must be an integer >= 1 (or None: the design's N)")

@@ -6,13 +6,22 @@ to the backend of (mode, solver) from :mod:`.registry`.  ``setup_s`` is the back
 set-up, before the first measurement; per-solve times exclude it.  Whether a solve succeeded is the
 one rule of :mod:`.result`; callers must not apply the plan of a failed solve (the
 :class:`~thrust_nmpc.nmpc.controller.Controller` never does).
+
+**Restarts.**  When a solve fails, up to ``restarts`` further cold solves start from
+:func:`~.warmstart.perturbed_start` (the local-controller rollout with a dithered roll and
+pitch: a symmetric start can sit on a saddle, see there); the first that succeeds is returned,
+its ``iterations`` and times summed over the attempts and its ``message`` saying how many were
+needed.  :meth:`NMPCSolver.solve_multistart` solves from the cold start and every perturbed start
+and keeps the lowest value (the horizon-certificate validation needs the global value).
 """
 
 from __future__ import annotations
 
+from ..errors import ParameterError
 from .problem import NMPCProblem, check_measurement
 from .registry import MODES, make_backend
 from .result import SolveResult
+from .warmstart import cold_start, perturbed_start
 
 __all__ = ["NMPCSolver", "MODES"]
 
@@ -21,8 +30,10 @@ class NMPCSolver:
     """Solves ``problem`` with ``solver`` in ``mode`` ("rebuild" or "persistent")."""
 
     def __init__(self, problem: NMPCProblem, solver: str = "cyipopt", options: dict | None = None,
-                 mode: str = "rebuild"):
-        self.problem, self.solver, self.mode = problem, solver, mode
+                 mode: str = "rebuild", restarts: int = 0):
+        if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
+            raise ParameterError(f"restarts={restarts!r} must be an integer >= 0")
+        self.problem, self.solver, self.mode, self.restarts = problem, solver, mode, restarts
         self.backend = make_backend(problem, solver, dict(options or {}), mode)
 
     @property
@@ -38,7 +49,31 @@ class NMPCSolver:
         """Drop the warm start."""
         self.backend.reset()
 
-    def solve(self, x, psi: float = 0.0) -> SolveResult:
-        """Solve from the measurement (x_k, ψ_k)."""
-        x, psi = check_measurement(x, psi, 6)
-        return self.backend.solve(x, psi)
+    def solve(self, x, psi: float = 0.0, guess=None) -> SolveResult:
+        """Solve from the measurement (x_k, ψ_k) (warm-started, or from ``guess``), restarting on
+        failure (module doc)."""
+        x, psi = check_measurement(x, psi, self.problem.nx)
+        res = self.backend.solve(x, psi, guess)
+        attempts = [res]
+        a = 0
+        while not res.success and a < self.restarts:
+            a += 1
+            res = self.backend.solve(x, psi, perturbed_start(self.problem, x, psi, a))
+            attempts.append(res)
+        if len(attempts) == 1:
+            return res
+        note = (f"solved after {len(attempts) - 1} restart(s) from perturbed starts" if res.success
+                else f"failed from the warm/cold start and {len(attempts) - 1} perturbed start(s)")
+        return SolveResult(res.success, res.status, sum(max(r.iterations, 0) for r in attempts), res.u, res.x,
+                           res.value, res.terminal_value, sum(r.prepare_s for r in attempts),
+                           sum(r.solve_s for r in attempts), f"{res.message}; {note}".strip("; "))
+
+    def solve_multistart(self, x, psi: float = 0.0, starts: int = 4) -> tuple[SolveResult, list[SolveResult]]:
+        """The lowest-value successful solve over the cold start and ``starts`` perturbed starts;
+        returns (best, every attempt).  The best is the failed cold solve when none succeeds."""
+        x, psi = check_measurement(x, psi, self.problem.nx)
+        guesses = [cold_start(self.problem, x, psi)] + [perturbed_start(self.problem, x, psi, a)
+                                                       for a in range(1, starts + 1)]
+        results = [self.backend.solve(x, psi, g) for g in guesses]
+        ok = [r for r in results if r.success]
+        return (min(ok, key=lambda r: r.value) if ok else results[0]), results

@@ -107,14 +107,14 @@ class _Compiled:
         _casadi()
         t0 = time.perf_counter()
         self.model = model
-        staged = hasattr(model, "x") and hasattr(model, "u") and hasattr(model, "Iu")
+        staged = all(hasattr(model, c) for c in ("x", "u", "Iu", "J", "L", "initial", "dynamics"))
         if staged:
-            N = len(model.Iu)
+            N, nx, nu = len(model.Iu), len(model.J), len(model.L)
             order = []
             for i in range(N + 1):
-                order += [model.x[i, j] for j in range(6)]
+                order += [model.x[i, j] for j in range(nx)]
                 if i < N:
-                    order += [model.u[i, l] for l in range(3)]
+                    order += [model.u[i, l] for l in range(nu)]
         else:
             if plugin == "fatrop":
                 raise ValueError("casadi_fatrop needs a thrust_nmpc NMPC model (stage-wise x, u)")
@@ -132,11 +132,10 @@ class _Compiled:
         f = cx(obj.expr)
         cons, self.g_block = [], None
         if staged:
-            N = len(model.Iu)
-            cons += [model.initial[j] for j in range(6)]
-            rows = 6
+            cons += [model.initial[j] for j in range(nx)]
+            rows = nx
             for i in range(N):
-                stage = [model.dynamics[i, j] for j in range(6)]
+                stage = [model.dynamics[i, j] for j in range(nx)]
                 if hasattr(model, "state"):
                     stage += [c for (k, r), c in model.state.items() if k == i + 1]
                 rows = len(stage)
@@ -178,9 +177,10 @@ class _Compiled:
         self.plugin = plugin
         self.compile_s = time.perf_counter() - t0
         if staged:
-            N = len(model.Iu)
-            self.ix = np.array([[i * 9 + j for j in range(6)] for i in range(N + 1)])
-            self.iu = np.array([[i * 9 + 6 + l for l in range(3)] for i in range(N)])
+            st = nx + nu
+            self.nx, self.nu = nx, nu
+            self.ix = np.array([[i * st + j for j in range(nx)] for i in range(N + 1)])
+            self.iu = np.array([[i * st + nx + l for l in range(nu)] for i in range(N)])
 
     def param_index(self, param) -> int:
         """Position of a Pyomo mutable parameter in the NLP parameter vector."""
@@ -199,10 +199,10 @@ class _Compiled:
         """Multipliers of a staged model shifted by one stage (:func:`..warmstart.shift_sequence`):
         the costate of the first dynamics block becomes that of the initial constraint."""
         lam_g, lam_x = lam_g.copy(), lam_x.copy()
-        N, r = len(self.iu), self.g_block
-        blocks = lam_g[6:6 + N * r].reshape(N, r)
-        lam_g[:6] = blocks[0, :6]
-        lam_g[6:6 + N * r] = shift_sequence(blocks).ravel()
+        N, r, nx = len(self.iu), self.g_block, self.nx
+        blocks = lam_g[nx:nx + N * r].reshape(N, r)
+        lam_g[:nx] = blocks[0, :nx]
+        lam_g[nx:nx + N * r] = shift_sequence(blocks).ravel()
         lam_x[self.ix] = shift_sequence(lam_x[self.ix])
         lam_x[self.iu] = shift_sequence(lam_x[self.iu])
         return lam_g, lam_x
@@ -235,10 +235,10 @@ class CompiledBackend:
         t0 = time.perf_counter()
         self.problem = problem
         self.vehicle = problem.design.spec.vehicle
-        self.model = build_model(problem, np.zeros(6), 0.0)
+        self.model = build_model(problem, np.zeros(problem.nx), 0.0)
         self.compiled = c = _Compiled(self.model, solver[len("casadi_"):], dict(options), warm=True)
         self._pval = np.array([pyo.value(po) for po in c.param_objs], float)
-        self._ix0 = np.array([c.param_index(self.model.x0[j]) for j in range(6)])
+        self._ix0 = np.array([c.param_index(self.model.x0[j]) for j in range(problem.nx)])
         self._ipsi = c.param_index(self.model.psi)
         self.P = problem.design.P
         self.reset()
@@ -247,34 +247,36 @@ class CompiledBackend:
     def reset(self) -> None:
         self._w = self._lam_g = self._lam_x = None
 
-    def _start(self, x, psi):
+    def _start(self, x, psi, guess=None):
         c = self.compiled
-        if self._w is None:
+        if self._w is None or guess is not None:
             w = np.empty(len(c.vars))
-            X0, U0 = cold_start(x, self.problem.N, self.vehicle)
+            X0, U0 = cold_start(self.problem, x, psi) if guess is None else guess
             w[c.ix], w[c.iu] = X0, U0
+            w[c.ix[0]] = x
             return w, None, None
         w = self._w.copy()
-        Xs, Us = shift_plan(w[c.ix], w[c.iu], psi, self.problem.design)
+        Xs, Us = shift_plan(w[c.ix], w[c.iu], psi, self.problem)
         w[c.ix], w[c.iu] = Xs, Us
         w[c.ix[0]] = x
         lam_g, lam_x = c.shift_duals(self._lam_g, self._lam_x)
         return w, lam_g, lam_x
 
-    def solve(self, x: np.ndarray, psi: float) -> SolveResult:
+    def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult:
         t0 = time.perf_counter()
         c = self.compiled
         pval = self._pval
         pval[self._ix0] = x
         pval[self._ipsi] = psi
-        w0, lg, lx = self._start(x, psi)
+        w0, lg, lx = self._start(x, psi, guess)
         t1 = time.perf_counter()
         try:
             ok, status, w, lam_g, lam_x, fval, st = c.solve(w0, pval, lg, lx)
         except Exception as exc:        # a crashed solve is reported, never used
             t2 = time.perf_counter()
-            return SolveResult(False, "crashed", -1, np.full((self.problem.N, 3), np.nan),
-                               np.full((self.problem.N + 1, 6), np.nan), float("nan"), float("nan"),
+            pr = self.problem
+            return SolveResult(False, "crashed", -1, np.full((pr.N, pr.model.nu), np.nan),
+                               np.full((pr.N + 1, pr.nx), np.nan), float("nan"), float("nan"),
                                t1 - t0, t2 - t1, f"{type(exc).__name__}: {exc}")
         t2 = time.perf_counter()
         if ok:

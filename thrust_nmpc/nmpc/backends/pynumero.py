@@ -141,7 +141,8 @@ class PynumeroBackend:
         self.vehicle = d.spec.vehicle
         N = problem.N
         t0 = time.perf_counter()
-        m = build_model(problem, np.zeros(6), 0.0, yaw_variable=True)
+        nx, nu = problem.nx, problem.model.nu
+        m = build_model(problem, np.zeros(nx), 0.0, yaw_variable=True)
         self.model = m
         nlp = PyomoNLP(m)
         self.nlp = nlp
@@ -160,14 +161,14 @@ class PynumeroBackend:
         self.gl, self.gu = gl - rhs, gu - rhs
         self.cb = _Callbacks(asl, self.n, self.m, rhs)
         order = {id(v): k for k, v in enumerate(nlp.get_pyomo_variables())}
-        self.ix = np.array([[order[id(m.x[i, j])] for j in range(6)] for i in range(N + 1)])
-        self.iu = np.array([[order[id(m.u[i, l])] for l in range(3)] for i in range(N)])
+        self.ix = np.array([[order[id(m.x[i, j])] for j in range(nx)] for i in range(N + 1)])
+        self.iu = np.array([[order[id(m.u[i, l])] for l in range(nu)] for i in range(N)])
         self.ipsi = order[id(m.psi)]
         cons = nlp.get_pyomo_constraints()
         corder = {id(c): k for k, c in enumerate(cons)}
-        self.iinit = np.array([corder[id(m.initial[j])] for j in range(6)])
+        self.iinit = np.array([corder[id(m.initial[j])] for j in range(nx)])
         self.iyaw = corder[id(m.yaw)]
-        self.idyn = np.array([[corder[id(m.dynamics[i, j])] for j in range(6)] for i in range(N)])
+        self.idyn = np.array([[corder[id(m.dynamics[i, j])] for j in range(nx)] for i in range(N)])
         self.x_start = nlp.init_primals().copy()
         self.prob = cyipopt.Problem(n=self.n, m=self.m, problem_obj=self.cb, lb=xl, ub=xu, cl=self.gl, cu=self.gu)
         for k, v in self.options.items():
@@ -187,7 +188,7 @@ class PynumeroBackend:
         """Primal and dual start: the previous plan and multipliers shifted by one stage
         (:mod:`..warmstart`); the costate of stage 1 becomes that of the initial constraint."""
         z = self.last_x.copy()
-        Xs, Us = shift_plan(z[self.ix], z[self.iu], psi, self.problem.design)
+        Xs, Us = shift_plan(z[self.ix], z[self.iu], psi, self.problem)
         z[self.ix] = Xs
         z[self.iu] = Us
         z[self.ix[0]] = x_k
@@ -208,19 +209,20 @@ class PynumeroBackend:
             self.prob.add_option(k, v if cold else self.options[k])
         self._cold_options_set = cold
 
-    def solve(self, x, psi: float = 0.0) -> SolveResult:
+    def solve(self, x, psi: float = 0.0, guess=None) -> SolveResult:
         t0 = time.perf_counter()
         x = np.asarray(x, float)
         rhs = self.cb.rhs
         rhs[self.iinit] = x
         rhs[self.iyaw] = psi
-        warm = self.last_x is not None
+        warm = self.last_x is not None and guess is None
         if warm:
             z0, lam0, zl0, zu0 = self._shift(x, psi)
         else:
             z0 = self.x_start.copy()
-            X0, U0 = cold_start(x, self.problem.N, self.vehicle)
+            X0, U0 = cold_start(self.problem, x, psi) if guess is None else guess
             z0[self.ix], z0[self.iu] = X0, U0
+            z0[self.ix[0]] = x
             z0[self.ipsi] = psi
         self._set_cold(not warm)
         prob = self.prob
@@ -233,9 +235,9 @@ class PynumeroBackend:
                 sol, info = prob.solve(z0)
         except Exception as exc:       # a crashed solve is reported, never used
             t2 = time.perf_counter()
-            nan = np.full((self.problem.N, 3), np.nan)
-            return SolveResult(False, "crashed", int(self.cb.iterations), nan,
-                               np.full((self.problem.N + 1, 6), np.nan), float("nan"), float("nan"),
+            pr = self.problem
+            return SolveResult(False, "crashed", int(self.cb.iterations), np.full((pr.N, pr.model.nu), np.nan),
+                               np.full((pr.N + 1, pr.nx), np.nan), float("nan"), float("nan"),
                                t1 - t0, t2 - t1, f"{type(exc).__name__}: {exc}")
         t2 = time.perf_counter()
         status = ipopt_status(info["status"])

@@ -12,7 +12,7 @@ from ..problem import NMPCProblem
 from ..pyomo_model import build_model, set_measurement, warm_start
 from ..result import SolveResult
 from ..solverfactory import get_solver, solve_model
-from ..warmstart import shift_plan
+from ..warmstart import cold_start, shift_plan
 from .rebuild import result_from_model
 
 
@@ -23,21 +23,26 @@ class PyomoPersistentBackend:
         t0 = time.perf_counter()
         self.problem, self.solver = problem, solver
         self.opt = get_solver(solver, options)
-        self.model = build_model(problem, np.zeros(6), 0.0)
+        self.model = build_model(problem, np.zeros(problem.nx), 0.0)
         self._last: SolveResult | None = None
         self.setup_s = time.perf_counter() - t0
 
     def reset(self) -> None:
         self._last = None
 
-    def solve(self, x: np.ndarray, psi: float) -> SolveResult:
+    def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult:
         t0 = time.perf_counter()
         m = self.model
         set_measurement(m, x, psi)
-        if self._last is not None:
-            xs, us = shift_plan(self._last.x, self._last.u, psi, self.problem.design)
-            xs[0] = x
-            warm_start(m, xs, us)
+        if guess is not None:
+            xs, us = guess
+        elif self._last is not None:
+            xs, us = shift_plan(self._last.x, self._last.u, psi, self.problem)
+        else:
+            xs, us = cold_start(self.problem, x, psi)
+        xs = np.array(xs, float)
+        xs[0] = x
+        warm_start(m, xs, us)
         t1 = time.perf_counter()
         ok, status, iters, msg = solve_model(self.opt, self.solver, m)
         t2 = time.perf_counter()

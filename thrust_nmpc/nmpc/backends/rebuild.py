@@ -9,7 +9,7 @@ import numpy as np
 import pyomo.environ as pyo
 
 from ..problem import NMPCProblem
-from ..pyomo_model import build_model, plan
+from ..pyomo_model import build_model, plan, warm_start
 from ..result import SolveResult
 from ..solverfactory import get_solver, solve_model
 
@@ -27,9 +27,11 @@ class RebuildBackend:
     def reset(self) -> None:
         """Nothing to drop: every solve starts cold."""
 
-    def solve(self, x: np.ndarray, psi: float) -> SolveResult:
+    def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult:
         t0 = time.perf_counter()
         m = build_model(self.problem, x, psi)
+        if guess is not None:
+            warm_start(m, *guess)
         t1 = time.perf_counter()
         ok, status, iters, msg = solve_model(self.opt, self.solver, m)
         t2 = time.perf_counter()
