@@ -61,6 +61,14 @@ class PredictionModel:
         """:meth:`local_input` projected onto U (4)."""
         return self.vehicle.saturate(self.local_input(x, psi))
 
+    def rollout_inputs(self, x0, U, psi: float) -> np.ndarray:
+        """x(0..N) of the model from x0 under the inputs U (N, nu)."""
+        X = np.empty((len(U) + 1, self.nx))
+        X[0] = x0
+        for i, u in enumerate(U):
+            X[i + 1] = self.step(X[i], u, psi)
+        return X
+
     def rollout(self, x0, psi: float, N: int) -> tuple[np.ndarray, np.ndarray]:
         """(x(0..N), u(0..N-1)) under :meth:`admissible_local_input` from x0."""
         X = np.empty((N + 1, self.nx))

@@ -11,7 +11,10 @@ one rule of :mod:`.result`; callers must not apply the plan of a failed solve (t
 :func:`~.warmstart.perturbed_start` (the local-controller rollout with a dithered roll and
 pitch: a symmetric start can sit on a saddle, see there); the first that succeeds is returned,
 its ``iterations`` and times summed over the attempts and its ``message`` saying how many were
-needed.  :meth:`NMPCSolver.solve_multistart` solves from the cold start and every perturbed start
+needed.  For NMPC-t, a failed solve is first checked against the reachability bound of
+:mod:`.reachability`: when it proves the state outside the feasible set, no restart is tried and
+the message says so; otherwise the message says that no such proof exists.
+:meth:`NMPCSolver.solve_multistart` solves from the cold start and every perturbed start
 and keeps the lowest value (the horizon-certificate validation needs the global value).
 """
 
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 from ..errors import ParameterError
 from .problem import NMPCProblem, check_measurement
+from .reachability import infeasibility_certificate
 from .registry import MODES, make_backend
 from .result import SolveResult
 from .warmstart import cold_start, perturbed_start
@@ -54,19 +58,31 @@ class NMPCSolver:
         failure (module doc)."""
         x, psi = check_measurement(x, psi, self.problem.nx)
         res = self.backend.solve(x, psi, guess)
-        attempts = [res]
-        a = 0
-        while not res.success and a < self.restarts:
-            a += 1
-            res = self.backend.solve(x, psi, perturbed_start(self.problem, x, psi, a))
-            attempts.append(res)
-        if len(attempts) == 1:
+        if res.success:
             return res
-        note = (f"solved after {len(attempts) - 1} restart(s) from perturbed starts" if res.success
-                else f"failed from the warm/cold start and {len(attempts) - 1} perturbed start(s)")
+        attempts, notes = [res], []
+        cert = infeasibility_certificate(self.problem, x, psi) if self.problem.terminal else None
+        if cert is not None and cert.proven:       # no restart can help
+            notes.append(f"the state is outside the feasible set of NMPC-t for N = {self.problem.N} and X_f: "
+                         + cert.explain())
+        else:
+            for a in range(1, self.restarts + 1):
+                res = self.backend.solve(x, psi, perturbed_start(self.problem, x, psi, a))
+                attempts.append(res)
+                if res.success:
+                    break
+            if len(attempts) > 1:
+                notes.append(f"solved after {len(attempts) - 1} restart(s) from perturbed starts" if res.success
+                             else f"failed from the warm/cold start and {len(attempts) - 1} perturbed start(s)")
+            if cert is not None and not res.success:
+                notes.append(f"no proof that the state is outside the feasible set of NMPC-t for N = {self.problem.N} "
+                             "(reachability bound inconclusive): a solver failure, or a state near the boundary")
+        if len(attempts) == 1 and not notes:
+            return res
+        message = "; ".join(m for m in [res.message, *notes] if m)
         return SolveResult(res.success, res.status, sum(max(r.iterations, 0) for r in attempts), res.u, res.x,
                            res.value, res.terminal_value, sum(r.prepare_s for r in attempts),
-                           sum(r.solve_s for r in attempts), f"{res.message}; {note}".strip("; "))
+                           sum(r.solve_s for r in attempts), message)
 
     def solve_multistart(self, x, psi: float = 0.0, starts: int = 4) -> tuple[SolveResult, list[SolveResult]]:
         """The lowest-value successful solve over the cold start and ``starts`` perturbed starts;
