@@ -67,5 +67,6 @@ def verdict(d: Design, audit: AuditReport | None = None, N: int | None = None) -
         text = ("CERTIFIED (Theorem 2, for V_N(x0) <= cγ)" if ok
                 else f"NOT CERTIFIED by (20): N = {N} < N0 = {d.N0:.2f}")
     if audit is not None and not audit.passed:
-        ok, text = False, text + "; AUDIT FAILED"
+        failed = ", ".join(c.statement for c in audit.checks if c.required and not c.passed)
+        ok, text = False, f"NOT CERTIFIED: AUDIT FAILED on {failed} (as computed: {text})"
     return ok, text

@@ -98,7 +98,8 @@ def table_v_row(result, scenario, paper: dict) -> dict:
     if scenario.controller == "local":
         certified, note = True, "u_loc (22): no certificate needed"
     else:
-        certified, note = verdict(scenario.design, N=scenario.horizon)
+        from ..certificates.audit import audit_design
+        certified, note = verdict(scenario.design, audit_design(scenario.design), N=scenario.horizon)
     return {
         "scenario": scenario.name, "controller": scenario.controller, "N": scenario.horizon,
         "completed": result.completed,
