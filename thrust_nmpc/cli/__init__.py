@@ -2,7 +2,8 @@
 
 Subcommands: ``certify FILE`` (Propositions 1-4 and the numerical audit of a design),
 ``tune grid|tables|optimize|horizon`` (Section V and the horizon certificates), ``run`` (closed
-loops of scenario files; ``python -m thrust_nmpc.scenarios`` is the same command).
+loops of scenario files; ``python -m thrust_nmpc.scenarios`` is the same command), ``identify
+LOG.csv`` (the inner loop's time constants and gains from a log).
 Exit codes: 0 success, 1 a certificate or run failed, 2 bad input, 130 interrupted.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import certify, run, tune
+from . import certify, identify, run, tune
 from .common import guarded
 
 
@@ -23,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     certify.add_parser(sub)
     tune.add_parser(sub)
     run.add_parser(sub)
+    identify.add_parser(sub)
     return p
 
 

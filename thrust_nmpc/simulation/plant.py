@@ -31,6 +31,13 @@ are integrated with ``scipy.integrate.solve_ivp``, where
 * the input computed from x_k is applied from k + ``delay_steps`` (Section VII-A: one step;
   before the first computed input arrives the vehicle hovers, u = u_e).
 
+``PlantSettings.kind = "rotorpy"`` selects instead the third-party simulator rotorpy
+(:class:`~thrust_nmpc.simulation.rotorpy_plant.RotorpyPlant`, optional extra ``rotorpy``): a rigid
+body with its own 500 Hz attitude loop and motor dynamics, driven through its thrust-and-attitude
+command; of these settings it honours ``delay_steps``, ``thrust_gain``, ``yaw0`` (the commanded
+yaw), ``noise_std`` and ``seed``.  :func:`plant_of_kind` is the ``--plant model|simulated|rotorpy``
+choice of the command line.
+
 Commands are held constant over a sample.  With every mismatch at zero the integration of the
 first two equations over Δt with constant acceleration is exactly (1) (the paper obtained (1) by
 RK4, which is exact here); :func:`zero_mismatch` settings reproduce (1) to the integration
@@ -40,7 +47,7 @@ tolerance (tested).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -50,8 +57,10 @@ from scipy.integrate import solve_ivp
 from ..errors import ParameterError, SimulationError
 from ..model.dynamics import acceleration, step
 from ..model.vehicle import Vehicle
+from .measurement import measurement_noise
 
 YAW_MODELS = ("constant", "random_walk", "sinusoid")
+PLANT_KINDS = ("simulated", "rotorpy")
 
 
 @runtime_checkable
@@ -93,6 +102,9 @@ class PlantSettings:
         Seed of the yaw random walk and of the measurement noise.
     rtol, atol : float
         Tolerances of ``solve_ivp``.
+    kind : {"simulated", "rotorpy"}
+        Which simulator: :class:`SimulatedPlant` (this module) or rotorpy
+        (:mod:`.rotorpy_plant`, which honours only the fields it names).
     """
 
     attitude_tau: float = 0.0
@@ -107,8 +119,11 @@ class PlantSettings:
     seed: int = 0
     rtol: float = 1e-10
     atol: float = 1e-12
+    kind: str = "simulated"
 
     def __post_init__(self):
+        if self.kind not in PLANT_KINDS:
+            raise ParameterError(f"kind={self.kind!r} is not one of {PLANT_KINDS}")
         for name in ("attitude_tau", "thrust_gain", "yaw0", "yaw_rate_std", "yaw_amplitude", "yaw_period", "rtol", "atol"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
@@ -131,7 +146,7 @@ class PlantSettings:
 
     @property
     def nominal(self) -> bool:
-        return (self.attitude_tau == 0 and self.thrust_gain == 1 and self.delay_steps == 0
+        return (self.kind == "simulated" and self.attitude_tau == 0 and self.thrust_gain == 1 and self.delay_steps == 0
                 and self.yaw_model == "constant" and not any(self.noise_std))
 
 
@@ -178,10 +193,7 @@ class SimulatedPlant:
 
     def measure(self, k: int) -> tuple[np.ndarray, float]:
         """Measured state and yaw at sample k (seeded noise)."""
-        sp, sv, sy = self.s.noise_std
-        noise = np.r_[self.rng_noise.normal(0, sp, 3) if sp else np.zeros(3),
-                      self.rng_noise.normal(0, sv, 3) if sv else np.zeros(3)]
-        yaw_noise = self.rng_noise.normal(0, sy) if sy else 0.0
+        noise, yaw_noise = measurement_noise(self.rng_noise, self.s.noise_std)
         return self.state + noise, self.yaw(k * self.vehicle.dt) + yaw_noise
 
     def advance(self, k: int, u_command) -> np.ndarray:
@@ -239,9 +251,33 @@ class NominalPlant:
 
 def make_plant(settings: PlantSettings | None, vehicle: Vehicle, psi: float, steps: int):
     """The package's plant for ``settings``: the nominal model (1) with constant yaw ``psi`` when
-    None, else :class:`SimulatedPlant` (``steps`` sizes its yaw record)."""
+    None, else :class:`SimulatedPlant` (``steps`` sizes its yaw record), or rotorpy's vehicle
+    when ``settings.kind == "rotorpy"`` (a ParameterError saying how to install it when missing)."""
     if settings is None:
         return NominalPlant(vehicle, psi)
     if not isinstance(settings, PlantSettings):
         raise ParameterError(f"plant={settings!r} must be PlantSettings or None")
+    if settings.kind == "rotorpy":
+        from .rotorpy_plant import RotorpyPlant
+        return RotorpyPlant(vehicle, settings)
     return SimulatedPlant(vehicle, settings, steps)
+
+
+def plant_of_kind(settings: PlantSettings | None, kind: str) -> PlantSettings | None:
+    """The plant of a scenario whose file says ``settings`` when the user asks for ``kind``
+    (``--plant``): ``"model"`` the nominal model (1) (None); ``"simulated"`` :class:`SimulatedPlant`
+    with the file's settings (the nominal ones if it has none); ``"rotorpy"`` rotorpy's vehicle
+    under the file's experimental conditions — input delay, measurement noise, seed, yaw — while
+    the file's emulation of the vehicle (attitude lag, thrust mismatch, yaw drift) is dropped:
+    rotorpy simulates the vehicle itself.  A file whose plant is already rotorpy keeps its settings."""
+    if kind == "model":
+        return None
+    base = settings if settings is not None else PlantSettings()
+    if kind == "simulated":
+        return base if base.kind == "simulated" else replace(base, kind="simulated")
+    if kind == "rotorpy":
+        if base.kind == "rotorpy":
+            return base
+        return PlantSettings(kind="rotorpy", delay_steps=base.delay_steps, yaw0=base.yaw0,
+                             noise_std=base.noise_std, seed=base.seed)
+    raise ParameterError(f"plant kind {kind!r} is not one of ('model',) + {PLANT_KINDS}")

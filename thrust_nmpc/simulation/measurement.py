@@ -1,0 +1,14 @@
+"""What a plant's sensors add: the seeded measurement noise shared by the package's plants
+(:mod:`.plant`, :mod:`.rotorpy_plant`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def measurement_noise(rng: np.random.Generator, noise_std) -> tuple[np.ndarray, float]:
+    """One draw of the measurement noise: (state noise (6,), yaw noise); ``noise_std`` = standard
+    deviations on position [m], velocity [m/s] and yaw [rad] (a zero draws nothing)."""
+    sp, sv, sy = noise_std
+    noise = np.r_[rng.normal(0, sp, 3) if sp else np.zeros(3), rng.normal(0, sv, 3) if sv else np.zeros(3)]
+    return noise, (float(rng.normal(0, sy)) if sy else 0.0)
