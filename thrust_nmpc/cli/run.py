@@ -6,6 +6,7 @@
     thrust-nmpc run my_scenario.toml            # any scenario file, or a packaged scenario's name
     thrust-nmpc run experiment --out DIR        # Section VII conditions (Figures 7-9)
     thrust-nmpc run experiment --sweep          # + robustness sweep
+    thrust-nmpc run experiment --plant rotorpy  # on rotorpy's Crazyflie (extra: thrust_nmpc[rotorpy])
 
 Running scenario 1 also runs its variant with the P and δ printed in Table III
 (``scenario1-paper-table.csv``).  Writes, in ``--out`` (default ``out/scenarios`` or
@@ -58,6 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       default=None, help="predict through the delayed inputs (the plant's delay)")
     comp.add_argument("--no-delay-compensation", dest="delay_compensation", action="store_const", const=False,
                       help="solve from the measurement itself (the paper), whatever the file says")
+    p.add_argument("--plant", choices=["model", "simulated", "rotorpy"], default=None,
+                   help="the plant: the nominal model (1), the package's simulated vehicle, or rotorpy's "
+                        "Crazyflie under the file's delay and noise (default: the file's [plant])")
     p.add_argument("--sweep", action="store_true",
                    help="experiment: also run the robustness sweep (attitude lag, thrust mismatch, delay)")
 
@@ -86,6 +90,12 @@ def _configure(sc, args):
     """The scenario with the command line's controller settings."""
     changes = dict(mode=args.mode, solver=args.solver, solver_options=solver_options(args.solver_option),
                    on_failure=POLICY_ALIASES[args.on_failure])
+    if getattr(args, "plant", None) is not None:
+        from ..simulation.plant import plant_of_kind
+        sc = sc.replace(plant=plant_of_kind(sc.plant, args.plant))
+    if sc.plant is not None and sc.plant.kind == "rotorpy":
+        from ..simulation.rotorpy_plant import require_rotorpy
+        require_rotorpy()                                 # exit 2 naming the install command
     if args.delay_compensation is not None:
         changes["delay_steps"] = (sc.plant.delay_steps if sc.plant is not None else 0) if args.delay_compensation else 0
     return sc.with_settings(**changes)
@@ -216,6 +226,7 @@ def _experiment(args) -> int:
             res = _one(sc, paper, out, f"{key}.csv", args, rows)
             rows[-1]["delay_steps"] = sc.plant.delay_steps if sc.plant is not None else 0
             rows[-1]["delay_compensation"] = sc.settings.delay_steps > 0
+            rows[-1]["plant"] = "model" if sc.plant is None else sc.plant.kind
             results.append(res)
             rc = rc or (EXIT_OK if res.completed else EXIT_FAILED)
     except RunInterrupted:

@@ -13,7 +13,7 @@ A **scenario file** describes a closed-loop experiment::
     [settings]                       # optional: ControllerSettings fields (thrust_nmpc.nmpc.settings)
     on_failure = "shift"
     [plant]                          # optional: PlantSettings fields (thrust_nmpc.simulation.plant)
-    delay_steps = 1
+    delay_steps = 1                  # kind = "rotorpy": rotorpy's vehicle (extra thrust_nmpc[rotorpy])
     [state_constraints]              # optional: a box on x(1..N) (21)
     lower = [-inf, -0.01, -inf, -inf, -inf, -inf]
     upper = [inf, inf, inf, inf, inf, inf]
