@@ -112,15 +112,23 @@ def test_cli_identify_prints_and_writes_the_snippet(rotorpy_log, tmp_path, capsy
     assert '"tau"' in capsys.readouterr().out
 
 
-def test_closed_loop_log_columns_are_accepted():
+def test_closed_loop_log_columns_are_accepted(tmp_path, capsys):
     """A closed-loop log (applied command phi, the plant's phi_true, a final row without command)."""
     dt, n = 0.1, 40
     u = np.where(np.arange(n) >= 3, 0.1, 0.0)
     y = simulate_first_order(u, 0.0, 0.15, 1.0, 0.0, dt)
-    df = pd.DataFrame({"t": np.arange(n + 1) * dt, "phi": np.r_[u, np.nan], "phi_true": np.r_[y, 0.1]})
+    df = pd.DataFrame({"t": np.arange(n + 1) * dt, "phi": np.r_[u, np.nan], "phi_true": np.r_[y, 0.1],
+                       "theta": np.r_[np.zeros(n), np.nan], "theta_true": 0.0})
     data, step, axes = prepare_log(df)
-    assert len(data) == n and step == pytest.approx(dt) and axes == {"roll": ("phi", "phi_true")}
-    assert identify(df, delay=False)["roll"].tau == pytest.approx(0.15, rel=1e-6)
+    assert len(data) == n and step == pytest.approx(dt)
+    assert axes == {"roll": ("phi", "phi_true"), "pitch": ("theta", "theta_true")}
+    fits = identify(df, delay=False)                     # pitch never moves: skipped
+    assert list(fits) == ["roll"] and fits["roll"].tau == pytest.approx(0.15, rel=1e-6)
+    with pytest.raises(ParameterError, match=r"pitch \(theta\) never changes"):
+        identify(df, axes=["pitch"])
+    df.to_csv(tmp_path / "closed.csv", index=False)
+    assert main(["identify", str(tmp_path / "closed.csv")]) == 0
+    assert "axis pitch skipped: its command never changes" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("change, message", [
@@ -129,7 +137,7 @@ def test_closed_loop_log_columns_are_accepted():
     (lambda d: d.iloc[:6], "too short: 6 usable rows"),
     (lambda d: d.assign(phi_meas=np.where(d.index == 7, np.nan, d.phi_meas)), "'phi_meas' is NaN or infinite at row 7"),
     (lambda d: d.assign(t=d.t * np.where(d.index > 20, 1.5, 1.0)), "not uniformly sampled"),
-    (lambda d: d.assign(phi_cmd=0.1), "never changes"),
+    (lambda d: d.assign(phi_cmd=0.1), "no command of the log changes (phi_cmd)"),
     (lambda d: d.assign(phi_cmd=d.phi_cmd.astype(object).where(d.index != 3, "abc")), "row 3: 'abc' is not a number"),
 ])
 def test_bad_logs_exit_2_naming_the_problem(tmp_path, capsys, change, message):

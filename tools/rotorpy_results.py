@@ -11,7 +11,8 @@
 2. The paper's controllers (the translational-model NMPC-t of Table III and u-NMPC of Table IV,
    as in ``scenarios/experiment-*.toml``, uncompensated) on rotorpy from Section VI's x0 for 8 s,
    with and without the one-step delay, without and with the experiment files' measurement
-   noise, and with a 3 % thrust deficit; every metric from ``thrust_nmpc.simulation.metrics``
+   noise, with a 3 % thrust deficit, and with the delay compensated (``delay_steps`` = 1: the
+   controller predicts through its own pending input); every metric from ``thrust_nmpc.simulation.metrics``
    (via ``reports.tables.table_v_row`` and ``metrics.assess``).
 
 Writes ``inner_loop.csv``, ``inner_loop_fits.csv``, ``closed_loop.csv``, one CSV log per run and
@@ -33,6 +34,7 @@ from scipy import signal
 
 from thrust_nmpc.analysis.identification import fit_first_order, identify, step_times
 from thrust_nmpc.io import load_scenario, load_vehicle, scenario_path
+from thrust_nmpc.nmpc.result import SUCCESS
 from thrust_nmpc.reports.markdown import markdown
 from thrust_nmpc.reports.tables import table_v_row
 from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
@@ -82,7 +84,7 @@ def inner_loop(out: Path) -> str:
             + markdown(fits, "{:.4f}"))
 
 
-def closed_loops(out: Path, steps: int) -> str:
+def closed_loops(out: Path, steps: int, labels=()) -> str:
     runs = []
     for key in ("experiment-nmpc-t", "experiment-u-nmpc"):
         sc, paper = load_scenario(scenario_path(key))
@@ -94,8 +96,12 @@ def closed_loops(out: Path, steps: int) -> str:
                     ("no delay, thrust 0.97", replace(quiet, delay_steps=0, thrust_gain=0.97))]
         if key == "experiment-nmpc-t":
             variants.append(("delay 1, on_failure=shift", quiet))
+        variants.append(("delay 1, compensated", quiet))
         for label, ps in variants:
+            if labels and not any(w in label for w in labels):
+                continue
             s = sc.with_settings(on_failure="shift") if "shift" in label else sc
+            s = s.with_settings(delay_steps=ps.delay_steps) if "compensated" in label else s
             runs.append((key, label, s.replace(plant=ps), paper))
     rows = []
     for i, (key, label, sc, paper) in enumerate(runs, 1):
@@ -115,8 +121,10 @@ def closed_loops(out: Path, steps: int) -> str:
             "offset_m": a["offset_m"], "altitude_offset_m": float(tail[:, 2].mean()),
             "final_speed": a["final_speed"], "inputs_in_U": a["inputs_in_U"],
             "max_T_applied": float(L["T"].max()),
-            "non_mpc_steps": int((L["action"].isin(["shift", "local"])).sum()),
+            "failed_solves": int((~L["status"].isin(SUCCESS + ("n/a",))).sum()),
+            "non_mpc_steps": int(L["action"].str.startswith(("shift", "local")).sum()),
             "phi_sign_changes_last_2s": int(np.sum(np.diff(np.sign(L["phi"].to_numpy()[-20:])) != 0)),
+            "phi_saturated_share_last_2s": float(np.mean(np.abs(L["phi"].to_numpy()[-20:]) >= veh.eps_c - 1e-6)),
             "compute_median_ms": row["compute_median_ms"], "over_budget_share": row["over_budget_share"],
             "paper_hardware_s": row["paper_convergence_s"], "stopped": (res.stopped or "")[:90],
         })
@@ -133,6 +141,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="out/rotorpy")
     p.add_argument("--only", choices=["inner", "closed"], default=None)
     p.add_argument("--steps", type=int, default=80)
+    p.add_argument("--labels", nargs="*", default=(), help="only the closed-loop variants whose label has one of these")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -140,7 +149,7 @@ def main(argv=None) -> int:
     if args.only in (None, "inner"):
         parts.append(inner_loop(out))
     if args.only in (None, "closed"):
-        parts.append(closed_loops(out, args.steps))
+        parts.append(closed_loops(out, args.steps, args.labels))
     text = "\n".join(parts)
     (out / "rotorpy_tables.md").write_text(text)
     print(text)

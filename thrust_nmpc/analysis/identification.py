@@ -138,6 +138,12 @@ def _arx_start(u, y, n: int, dt: float, delay: bool):
     return tau, K, n * dt + eps
 
 
+def excited(u) -> bool:
+    """Whether the command ``u`` changes at all (a constant command identifies nothing)."""
+    u = np.asarray(u, float)
+    return bool(np.ptp(u) > 1e-12 * max(1.0, float(np.max(np.abs(u)))))
+
+
 def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.1, axis: str = "",
                     command: str = "", response: str = "") -> AxisFit:
     """Fit (I1) to the commands ``u`` and responses ``y`` sampled every ``dt`` (module doc)."""
@@ -153,7 +159,7 @@ def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.
     if not (max_delay_s >= 0 and math.isfinite(max_delay_s)):
         raise ParameterError(f"max_delay_s={max_delay_s!r} must be a number >= 0")
     label = f"{axis} ({command})" if axis else "the command"
-    if np.ptp(u) <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):
+    if not excited(u):
         raise ParameterError(f"{label} never changes: a log needs command changes (e.g. steps) to identify from")
     ss = float(np.sum((y - y.mean()) ** 2))
     if ss <= 0.0:
@@ -256,9 +262,16 @@ def prepare_log(df: pd.DataFrame, axes=None) -> tuple[pd.DataFrame, float, dict[
 
 
 def identify(df: pd.DataFrame, axes=None, delay: bool = True, max_delay_s: float = 0.1) -> dict[str, AxisFit]:
-    """Fit (I1) to every axis of the log ``df`` that has its columns (or to ``axes``).  τ, K and L
-    do not depend on the unit of the angles (rad or deg); the RMSE is in the log's unit."""
+    """Fit (I1) to every axis of the log ``df`` that has its columns and whose command changes
+    (or to ``axes``, each required to be fittable).  τ, K and L do not depend on the unit of the
+    angles (rad or deg); the RMSE is in the log's unit."""
     data, dt, found = prepare_log(df, axes)
+    if axes is None:
+        moving = {a: cm for a, cm in found.items() if excited(data[cm[0]].to_numpy())}
+        if not moving:
+            raise ParameterError(f"no command of the log changes ({', '.join(c for c, _ in found.values())}): "
+                                 "a log needs command changes (e.g. steps) to identify from")
+        found = moving
     out = {}
     for axis, (c, m) in found.items():
         out[axis] = fit_first_order(data[c].to_numpy(), data[m].to_numpy(), dt, delay=delay,

@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", help="CSV log with t and, per axis, command and measured columns")
     p.add_argument("--axes", nargs="+", choices=AXIS_NAMES, default=None,
-                   help="axes to fit (default: every axis whose columns the log has)")
+                   help="axes to fit (default: every axis whose columns the log has and whose command changes)")
     p.add_argument("--max-delay", type=finite_float, default=0.1, metavar="SECONDS",
                    help="largest dead time L fitted [s] (default 0.1)")
     p.add_argument("--min-r2", type=finite_float, default=0.9,
@@ -59,12 +59,15 @@ def _read(path: str):
 
 
 def run(args) -> int:
-    from ..analysis.identification import identify, toml_snippet
+    from ..analysis.identification import identify, log_axes, toml_snippet
     if args.max_delay < 0:
         raise ParameterError(f"--max-delay {args.max_delay:g} must be >= 0")
     df = _read(args.log)
     with_delay = identify(df, axes=args.axes, delay=True, max_delay_s=args.max_delay)
     plain = identify(df, axes=args.axes, delay=False)
+    skipped = [a for a in log_axes(df) if a not in plain]
+    if skipped:
+        print(f"note: axis {', '.join(skipped)} skipped: its command never changes in the log", file=sys.stderr)
     snippet = toml_snippet(plain, source=Path(args.log).name, dead_time=with_delay)
     if args.out:
         out = output_file(args.out)
