@@ -19,7 +19,7 @@ from thrust_nmpc.errors import ParameterError
 from thrust_nmpc.io import load_scenario, load_vehicle, scenario_path
 from thrust_nmpc.model.dynamics import acceleration
 from thrust_nmpc.simulation.closed_loop import run_closed_loop
-from thrust_nmpc.simulation.plant import PlantSettings, SimulatedPlant, make_plant, plant_of_kind
+from thrust_nmpc.simulation.plant import Plant, PlantSettings, SimulatedPlant, make_plant, plant_of_kind
 from thrust_nmpc.simulation.rotorpy_plant import (RotorpyPlant, command_quaternion, crazyflie_params,
                                                   euler_angles, hover_rotor_speed, rotor_thrust, thrust_range)
 
@@ -148,7 +148,8 @@ def test_plant_of_kind_keeps_conditions_and_drops_emulation():
     assert plant_of_kind(sc.plant, "model") is None
     assert plant_of_kind(None, "simulated") == PlantSettings()
     assert plant_of_kind(r, "simulated").kind == "simulated"
-    assert isinstance(make_plant(PlantSettings(kind="rotorpy"), load_vehicle("crazyflie2"), 0.0, 5), RotorpyPlant)
+    plant = make_plant(PlantSettings(kind="rotorpy"), load_vehicle("crazyflie2"), 0.0, 5)
+    assert isinstance(plant, RotorpyPlant) and isinstance(plant, Plant)
 
 
 def test_scenario_file_selects_rotorpy_and_closed_loop_logs_attitude(tmp_path):

@@ -6,7 +6,8 @@ from .._lazy import lazy_exports
 
 _EXPORTS = {
     "Plant": ".plant", "PlantSettings": ".plant", "NominalPlant": ".plant", "SimulatedPlant": ".plant",
-    "make_plant": ".plant", "zero_mismatch": ".plant",
+    "make_plant": ".plant", "zero_mismatch": ".plant", "plant_of_kind": ".plant", "PLANT_KINDS": ".plant",
+    "RotorpyPlant": ".rotorpy_plant", "inner_loop_log": ".rotorpy_plant",
     "Scenario": ".scenario",
     "RunOptions": ".closed_loop", "ClosedLoopResult": ".closed_loop", "run_closed_loop": ".closed_loop",
     "STATE_COLUMNS": ".closed_loop", "INPUT_COLUMNS": ".closed_loop",
