@@ -147,6 +147,7 @@ def test_plant_of_kind_keeps_conditions_and_drops_emulation():
     assert plant_of_kind(r, "rotorpy") is r
     assert plant_of_kind(sc.plant, "model") is None
     assert plant_of_kind(None, "simulated") == PlantSettings()
+    assert plant_of_kind(None, "rotorpy", psi=0.3) == PlantSettings(kind="rotorpy", yaw0=0.3)
     assert plant_of_kind(r, "simulated").kind == "simulated"
     plant = make_plant(PlantSettings(kind="rotorpy"), load_vehicle("crazyflie2"), 0.0, 5)
     assert isinstance(plant, RotorpyPlant) and isinstance(plant, Plant)

@@ -92,7 +92,7 @@ def _configure(sc, args):
                    on_failure=POLICY_ALIASES[args.on_failure])
     if getattr(args, "plant", None) is not None:
         from ..simulation.plant import plant_of_kind
-        sc = sc.replace(plant=plant_of_kind(sc.plant, args.plant))
+        sc = sc.replace(plant=plant_of_kind(sc.plant, args.plant, sc.psi))
     if sc.plant is not None and sc.plant.kind == "rotorpy":
         from ..simulation.rotorpy_plant import require_rotorpy
         require_rotorpy()                                 # exit 2 naming the install command

@@ -263,16 +263,17 @@ def make_plant(settings: PlantSettings | None, vehicle: Vehicle, psi: float, ste
     return SimulatedPlant(vehicle, settings, steps)
 
 
-def plant_of_kind(settings: PlantSettings | None, kind: str) -> PlantSettings | None:
+def plant_of_kind(settings: PlantSettings | None, kind: str, psi: float = 0.0) -> PlantSettings | None:
     """The plant of a scenario whose file says ``settings`` when the user asks for ``kind``
     (``--plant``): ``"model"`` the nominal model (1) (None); ``"simulated"`` :class:`SimulatedPlant`
-    with the file's settings (the nominal ones if it has none); ``"rotorpy"`` rotorpy's vehicle
+    with the file's settings (without any: no mismatch, yaw ``psi``, the scenario's constant yaw);
+    ``"rotorpy"`` rotorpy's vehicle
     under the file's experimental conditions — input delay, measurement noise, seed, yaw — while
     the file's emulation of the vehicle (attitude lag, thrust mismatch, yaw drift) is dropped:
     rotorpy simulates the vehicle itself.  A file whose plant is already rotorpy keeps its settings."""
     if kind == "model":
         return None
-    base = settings if settings is not None else PlantSettings()
+    base = settings if settings is not None else PlantSettings(yaw0=float(psi))
     if kind == "simulated":
         return base if base.kind == "simulated" else replace(base, kind="simulated")
     if kind == "rotorpy":
