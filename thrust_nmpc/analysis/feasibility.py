@@ -13,7 +13,17 @@ NMPC-t by recursive feasibility), telling "infeasible" from "the solver failed".
   x(N) ∈ X_f), ``infeasible`` (proved by the reachability bound of
   :mod:`thrust_nmpc.nmpc.reachability`, no solver involved), or ``unknown`` (the phase-1 minimum
   found is above δ but it is a local minimum of a non-convex problem, or the solver failed): the
-  reason says which.
+  reason says which;
+* :class:`FeasibilityOracle` — the same verdicts, fast enough for campaigns (a 101 × 101 slice of
+  X_N in well under a minute): the phase-1 problem solved by single shooting over the inputs
+  (L-BFGS-B on the box U (4), gradients by batched central differences of the prediction model's
+  numpy step, state constraints as a quadratic penalty) from the plan of the previous state of a
+  grid line or ray (``hint``), from the cold start and from perturbed starts; the plan found is
+  re-simulated and checked exactly as above.  Infeasibility is proved by the reachability bound of
+  :class:`~thrust_nmpc.nmpc.reachability.SeparationBound`, tried first with the direction that
+  proved the previous state, then with P·x(N) of the phase-1 minimiser, then by a short search,
+  then by the full search of :func:`~thrust_nmpc.nmpc.reachability.infeasibility_certificate`.
+  What is proved and what is not is the same as for :func:`classify_feasibility`.
 """
 
 from __future__ import annotations
@@ -24,8 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
+from ..model.dynamics import acceleration_array
 from ..nmpc.problem import NMPCProblem, check_measurement
-from ..nmpc.reachability import infeasibility_certificate
+from ..nmpc.prediction import TranslationalModel
+from ..nmpc.reachability import SeparationBound, infeasibility_certificate
 from ..nmpc.solver import NMPCSolver
 from ..nmpc.warmstart import cold_start, perturbed_start
 from ..simulation.scenario import Scenario
@@ -101,13 +113,17 @@ class Feasibility:
     ``verdict`` ∈ {"feasible", "infeasible", "unknown"}; ``reason`` says on what it rests;
     ``margin``: δ − x(N)ᵀPx(N) of the verified plan (feasible), the separation gap of the
     reachability proof (infeasible), or δ − the lowest phase-1 value found (unknown, NaN when no
-    solve succeeded); ``inputs``: the verified plan's inputs (feasible) or None; ``seconds``."""
+    solve succeeded); ``inputs``: the verified plan's inputs (feasible) or None; ``seconds``;
+    ``method``: ``plan`` (verified plan), ``proof`` (reachability bound), ``local-minimum`` or
+    ``solver-failure`` (unknown); ``h``: the separating direction of a proof (else None)."""
 
     verdict: str
     reason: str
     margin: float
     inputs: np.ndarray | None
     seconds: float
+    method: str = ""
+    h: np.ndarray | None = None
 
     @property
     def feasible(self) -> bool:
@@ -123,7 +139,7 @@ def classify_feasibility(problem: NMPCProblem, x0, psi: float = 0.0, starts: int
     cert = infeasibility_certificate(problem, x0, psi)
     if cert is not None and cert.proven:
         return Feasibility("infeasible", "reachability bound: " + cert.explain(), cert.gap, None,
-                           time.perf_counter() - t0)
+                           time.perf_counter() - t0, "proof", cert.h)
     delta = problem.delta
     best, statuses = float("nan"), []
     guesses = [cold_start(problem, x0, psi)] + [perturbed_start(problem, x0, psi, a) for a in range(1, starts + 1)]
@@ -132,7 +148,7 @@ def classify_feasibility(problem: NMPCProblem, x0, psi: float = 0.0, starts: int
         statuses.append(status)
         if U is not None and v <= delta:
             return Feasibility("feasible", f"plan verified by simulation: x(N)ᵀPx(N) = {v:.6g} <= δ = {delta:.6g}",
-                               delta - v, U, time.perf_counter() - t0)
+                               delta - v, U, time.perf_counter() - t0, "plan")
         if U is not None and not (v >= best):
             best = v
     if np.isfinite(best):
@@ -140,4 +156,170 @@ def classify_feasibility(problem: NMPCProblem, x0, psi: float = 0.0, starts: int
                   "(a local minimum: likely infeasible, not a proof)")
     else:
         reason = f"the phase-1 solves failed ({', '.join(statuses)})"
-    return Feasibility("unknown", reason, delta - best, None, time.perf_counter() - t0)
+    return Feasibility("unknown", reason, delta - best, None, time.perf_counter() - t0,
+                       "local-minimum" if np.isfinite(best) else "solver-failure")
+
+
+def verify_plan(problem: NMPCProblem, x0, psi: float, U) -> tuple[bool, float, str]:
+    """Re-simulate the inputs U (N, nu) with the prediction model from x0: (inputs in U (4), the
+    state constraints (21) hold on x(1..N) and x(N)ᵀPx(N) <= δ; x(N)ᵀPx(N); what failed)."""
+    veh = problem.vehicle
+    U = np.asarray(U, float)
+    if U.shape != (problem.N, problem.model.nu) or not np.all(np.isfinite(U)):
+        return False, float("nan"), f"the plan has shape {U.shape} or non-finite inputs"
+    if not veh.contains_input(U).all():
+        return False, float("nan"), "an input lies outside U (4)"
+    X = problem.model.rollout_inputs(np.asarray(x0, float), U, psi)
+    v = float(X[-1] @ problem.P @ X[-1])
+    if problem.state_constraints is not None and not problem.state_constraints.contains(X[1:]).all():
+        return False, v, "a predicted state violates the state constraints (21)"
+    if not v <= problem.delta:
+        return False, v, f"x(N)ᵀPx(N) = {v:.6g} > δ = {problem.delta:.6g}"
+    return True, v, ""
+
+
+class _Reached(Exception):
+    def __init__(self, u, value):
+        super().__init__()
+        self.u, self.value = u, value
+
+
+class FeasibilityOracle:
+    """Fast classification of states for one NMPC-t problem and yaw (module doc).
+
+    :meth:`classify` returns a :class:`Feasibility`; it remembers the last verified plan and the
+    last separating direction and tries them first on the next state (``warm=True``), which is
+    what makes grid lines and bisections cheap.  Deterministic for a given sequence of states."""
+
+    def __init__(self, problem: NMPCProblem, psi: float = 0.0, starts: int = 2, penalty: float = 1e4,
+                 fd_step: float = 1e-6):
+        if not problem.terminal:
+            raise ParameterError("FeasibilityOracle applies to NMPC-t problems (u-NMPC is feasible everywhere)")
+        _, psi = check_measurement(np.zeros(problem.nx), psi, problem.nx)
+        self.problem, self.psi, self.starts = problem, psi, int(starts)
+        self.model, veh = problem.model, problem.vehicle
+        self.N, self.nu = problem.N, problem.model.nu
+        self.lo, self.hi = veh.u_lower, veh.u_upper
+        self.bounds = [(float(self.lo[l]), float(self.hi[l])) for _ in range(self.N) for l in range(self.nu)]
+        self.penalty, self.fd = float(penalty), float(fd_step)
+        self.bound = SeparationBound(problem, psi) if isinstance(problem.model, TranslationalModel) else None
+        n = self.N * self.nu
+        self._E = np.concatenate([np.zeros((1, n)), np.eye(n) * self.fd, -np.eye(n) * self.fd])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the hints (last plan, last separating direction)."""
+        self._U = None
+        self._h = None
+
+    # ------------------------------------------------------------------ phase 1 by single shooting
+    def _values(self, x0, Ub: np.ndarray) -> np.ndarray:
+        """Phase-1 objective for a batch of input sequences Ub (B, N, nu)."""
+        Xc = self.problem.state_constraints
+        if self.bound is not None and Xc is None:       # the paper's model: x(N) = A^N x0 + Σ B_i a_ψ(u_i)
+            a = acceleration_array(Ub, self.psi, self.problem.vehicle.g)
+            XN = self.bound.AN @ x0 + np.einsum("nij,bnj->bi", self.bound.Bs, a)
+            return np.einsum("bi,ij,bj->b", XN, self.problem.P, XN)
+        X = np.repeat(x0[None], len(Ub), axis=0)
+        pen = np.zeros(len(Ub))
+        for i in range(self.N):
+            X = self.model.step(X, Ub[:, i], self.psi)
+            if Xc is not None:
+                viol = np.maximum(0.0, X @ Xc.H.T - Xc.h)
+                pen += (viol ** 2).sum(axis=1)
+        return np.einsum("bi,ij,bj->b", X, self.problem.P, X) + self.penalty * pen
+
+    def _fun(self, x0, target: float):
+        def f(u):
+            v = self._values(x0, (u[None] + self._E).reshape(-1, self.N, self.nu))
+            if v[0] <= target:                   # deep enough inside: stop (the plan is verified next)
+                raise _Reached(u.copy(), float(v[0]))
+            n = len(u)
+            return float(v[0]), (v[1:n + 1] - v[n + 1:]) / (2 * self.fd)
+        return f
+
+    def _shoot(self, x0, U0) -> tuple[float, np.ndarray]:
+        """Phase-1 by single shooting from U0; stops early once x(N)ᵀPx(N) <= δ/2 (so that the plan
+        handed to the next state has a margin)."""
+        from scipy.optimize import minimize
+        u0 = np.clip(np.asarray(U0, float), self.lo, self.hi).ravel()
+        try:
+            r = minimize(self._fun(x0, 0.5 * self.problem.delta), u0, jac=True, method="L-BFGS-B",
+                         bounds=self.bounds, options={"maxiter": 150, "ftol": 1e-12, "gtol": 1e-9})
+            u, v = r.x, float(r.fun)
+        except _Reached as hit:
+            u, v = hit.u, hit.value
+        return v, np.clip(u.reshape(self.N, self.nu), self.lo, self.hi)
+
+    # ------------------------------------------------------------------ proofs
+    def _prove(self, x0, candidates, search: bool):
+        if self.bound is None:
+            return None
+        for h in candidates:
+            if h is not None and self.bound.gap(x0, h) > 1e-9:
+                return np.asarray(h, float) / np.linalg.norm(h), self.bound.gap(x0, h)
+        if search:
+            cert = self.bound.certificate(x0, [h for h in candidates if h is not None], maxiter=400)
+            if not cert.proven:
+                cert = self.bound.certificate(x0, [cert.h])
+            if cert.proven:
+                return cert.h, cert.gap
+        return None
+
+    def classify(self, x0, warm: bool = True) -> Feasibility:
+        """The verdict for x0 (module doc); ``warm=False`` ignores the hints."""
+        t0 = time.perf_counter()
+        x0, _ = check_measurement(x0, self.psi, self.problem.nx)
+        pr, delta, psi = self.problem, self.problem.delta, self.psi
+
+        def done(verdict, reason, margin, method, U=None, h=None):
+            if U is not None:
+                self._U = U
+            if h is not None:
+                self._h = h
+            return Feasibility(verdict, reason, float(margin), U, time.perf_counter() - t0, method, h)
+
+        def feasible(v, U, how):
+            return done("feasible", f"plan verified by simulation{how}: x(N)ᵀPx(N) = {v:.6g} <= δ = {delta:.6g}",
+                        delta - v, "plan", U=U)
+
+        def proved(p, how):
+            return done("infeasible", f"reachability bound{how}: gap {p[1]:.3g} > 0", p[1], "proof", h=p[0])
+
+        if warm and self._h is not None:                      # 1. the neighbour's proof
+            p = self._prove(x0, [self._h], search=False)
+            if p is not None:
+                return proved(p, " (direction of a neighbouring state)")
+        if warm and self._U is not None:                      # 2. the neighbour's plan as it is
+            ok, v, _ = verify_plan(pr, x0, psi, self._U)
+            if ok:
+                return feasible(v, self._U, " (plan of a neighbouring state)")
+        guesses = ([self._U] if (warm and self._U is not None) else []) + [cold_start(pr, x0, psi)[1]]
+        best, best_U = np.inf, None
+        for G in guesses:                                     # 3. phase 1 from the hint and the cold start
+            v, U = self._shoot(x0, G)
+            ok, vv, _ = verify_plan(pr, x0, psi, U)
+            if ok:
+                return feasible(vv, U, "")
+            if v < best:
+                best, best_U = v, U
+        h0 = self._h_from(x0, best_U)
+        p = self._prove(x0, [h0, self._h if warm else None], search=True)   # 4. a proof, searched
+        if p is not None:
+            return proved(p, "")
+        for a in range(1, self.starts + 1):                   # 5. perturbed starts
+            v, U = self._shoot(x0, perturbed_start(pr, x0, psi, a)[1])
+            ok, vv, _ = verify_plan(pr, x0, psi, U)
+            if ok:
+                return feasible(vv, U, f" (perturbed start {a})")
+            best = min(best, v)
+        return done("unknown", f"phase-1 minimum found x(N)ᵀPx(N) = {best:.6g} > δ = {delta:.6g} from "
+                    f"{len(guesses) + self.starts} starts and no reachability proof (a local minimum, or a state "
+                    "near the boundary of X_N)", delta - best, "local-minimum")
+
+    def _h_from(self, x0, U):
+        """P·x(N) of the phase-1 minimiser: the normal of X_f's level set at the closest point found."""
+        if U is None:
+            return None
+        X = self.model.rollout_inputs(x0, U, self.psi)
+        return self.problem.P @ X[-1]

@@ -71,41 +71,57 @@ def stage_matrices(N: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return Ai, Bs
 
 
-def infeasibility_certificate(problem, x0, psi: float = 0.0) -> InfeasibilityCertificate | None:
-    """Search a hyperplane separating the reachable states from X_f (module doc); None when the
-    problem is not NMPC-t on the paper's model (the bound is written for (1)-(3))."""
-    from scipy.optimize import minimize
+class SeparationBound:
+    """The lower bound of the module doc for one problem and yaw ψ, its matrices computed once:
+    :meth:`gap` (x0, h) is hᵀA^N x0 + Σ σ(B_iᵀh) − sqrt(δ hᵀP⁻¹h) for the unit vector along h; a
+    positive value proves x0 outside X_N.  Cheap (one (N, 3) × (3, n²) product), so that a
+    campaign can try the direction that proved a neighbouring state first."""
 
-    if not problem.terminal or not isinstance(problem.model, TranslationalModel):
-        return None
-    veh = problem.vehicle
-    x0 = np.asarray(x0, float)
-    AN, Bs = stage_matrices(problem.N, veh.dt)
-    free = AN @ x0
-    D, s = thrust_directions(veh.eps_c, psi)
-    Pinv = np.linalg.inv(problem.P)
-    delta, T, g = problem.delta, veh.T_limit, veh.g
+    def __init__(self, problem, psi: float = 0.0):
+        veh = problem.vehicle
+        self.AN, self.Bs = stage_matrices(problem.N, veh.dt)
+        self.D, self.s = thrust_directions(veh.eps_c, psi)
+        self.P = problem.P
+        self.Pinv = np.linalg.inv(problem.P)
+        self.delta, self.T, self.g, self.N = problem.delta, veh.T_limit, veh.g, problem.N
 
-    def gap(h):
+    def gap(self, x0, h) -> float:
+        h = np.asarray(h, float)
         n = np.linalg.norm(h)
         if not n > 0:
             return -np.inf
         h = h / n
-        W = Bs.transpose(0, 2, 1) @ h                       # (N, 3): w_i = B_iᵀ h
-        m = (W @ D).min(axis=1) - np.linalg.norm(W, axis=1) * s
-        sigma = np.minimum(0.0, T * m) - g * W[:, 2]
-        return float(h @ free + sigma.sum() - math.sqrt(delta * h @ Pinv @ h))
+        W = self.Bs.transpose(0, 2, 1) @ h                  # (N, 3): w_i = B_iᵀ h
+        m = (W @ self.D).min(axis=1) - np.linalg.norm(W, axis=1) * self.s
+        sigma = np.minimum(0.0, self.T * m) - self.g * W[:, 2]
+        return float(h @ (self.AN @ x0) + sigma.sum() - math.sqrt(self.delta * h @ self.Pinv @ h))
 
-    drift = free + Bs.sum(axis=0) @ np.array([0.0, 0.0, 0.0])
-    starts = [problem.P @ drift, drift, *np.eye(6), *(-np.eye(6))]
-    best_h, best = None, -np.inf
-    for h0 in starts:
-        if np.linalg.norm(h0) > 0:
-            v = gap(h0)
-            if v > best:
-                best, best_h = v, h0 / np.linalg.norm(h0)
-    res = minimize(lambda h: -gap(h), best_h, method="Nelder-Mead",
-                   options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": 3000})
-    if -res.fun > best:
-        best, best_h = -res.fun, res.x / np.linalg.norm(res.x)
-    return InfeasibilityCertificate(bool(best > 1e-9), float(best), best_h, problem.N)
+    def certificate(self, x0, starts=(), maxiter: int = 3000) -> InfeasibilityCertificate:
+        """Search h from ``starts`` (extra directions tried first), the direction of P·A^N x0 and
+        the coordinate directions, refined by Nelder-Mead on the sphere (``maxiter``)."""
+        from scipy.optimize import minimize
+
+        x0 = np.asarray(x0, float)
+        free = self.AN @ x0
+        best_h, best = None, -np.inf
+        for h0 in [*starts, self.P @ free, free, *np.eye(6), *(-np.eye(6))]:
+            h0 = np.asarray(h0, float)
+            if np.linalg.norm(h0) > 0:
+                v = self.gap(x0, h0)
+                if v > best:
+                    best, best_h = v, h0 / np.linalg.norm(h0)
+            if best > 1e-9:                       # proved: no need to refine
+                return InfeasibilityCertificate(True, float(best), best_h, self.N)
+        res = minimize(lambda h: -self.gap(x0, h), best_h, method="Nelder-Mead",
+                       options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": maxiter})
+        if -res.fun > best:
+            best, best_h = -res.fun, res.x / np.linalg.norm(res.x)
+        return InfeasibilityCertificate(bool(best > 1e-9), float(best), best_h, self.N)
+
+
+def infeasibility_certificate(problem, x0, psi: float = 0.0) -> InfeasibilityCertificate | None:
+    """Search a hyperplane separating the reachable states from X_f (module doc); None when the
+    problem is not NMPC-t on the paper's model (the bound is written for (1)-(3))."""
+    if not problem.terminal or not isinstance(problem.model, TranslationalModel):
+        return None
+    return SeparationBound(problem, psi).certificate(x0)

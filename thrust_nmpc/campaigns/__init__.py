@@ -1,0 +1,13 @@
+"""Campaigns: many independent tasks (feasibility solves, closed loops, sweep points), each a pure
+function of picklable data with a stable key, run on Dask distributed (:mod:`.engine`), streamed
+to Parquet and resumable (:mod:`.store`).  ``import thrust_nmpc.campaigns`` loads no Dask."""
+
+from .._lazy import lazy_exports
+
+_EXPORTS = {
+    "Task": ".engine", "Campaign": ".engine", "Progress": ".engine", "CampaignResult": ".engine",
+    "run_campaign": ".engine", "connect": ".engine",
+    "CampaignStore": ".store",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
