@@ -21,8 +21,8 @@ NMPC-t by recursive feasibility), telling "infeasible" from "the solver failed".
   grid line or ray (``hint``), from the cold start and from perturbed starts; the plan found is
   re-simulated and checked exactly as above.  Infeasibility is proved by the reachability bound of
   :class:`~thrust_nmpc.nmpc.reachability.SeparationBound`, tried first with the direction that
-  proved the previous state, then with P·x(N) of the phase-1 minimiser, then by a short search,
-  then by the full search of :func:`~thrust_nmpc.nmpc.reachability.infeasibility_certificate`.
+  proved the previous state, then with P·x(N) of the phase-1 minimiser, then by a short search from
+  the starts of :func:`~thrust_nmpc.nmpc.reachability.infeasibility_certificate`.
   What is proved and what is not is the same as for :func:`classify_feasibility`.
 """
 
@@ -245,7 +245,7 @@ class FeasibilityOracle:
         u0 = np.clip(np.asarray(U0, float), self.lo, self.hi).ravel()
         try:
             r = minimize(self._fun(x0, 0.5 * self.problem.delta), u0, jac=True, method="L-BFGS-B",
-                         bounds=self.bounds, options={"maxiter": 150, "ftol": 1e-12, "gtol": 1e-9})
+                         bounds=self.bounds, options={"maxiter": 80, "ftol": 1e-12, "gtol": 1e-9})
             u, v = r.x, float(r.fun)
         except _Reached as hit:
             u, v = hit.u, hit.value
@@ -260,8 +260,6 @@ class FeasibilityOracle:
                 return np.asarray(h, float) / np.linalg.norm(h), self.bound.gap(x0, h)
         if search:
             cert = self.bound.certificate(x0, [h for h in candidates if h is not None], maxiter=400)
-            if not cert.proven:
-                cert = self.bound.certificate(x0, [cert.h])
             if cert.proven:
                 return cert.h, cert.gap
         return None

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import certify, run, tune
+from . import campaign, certify, run, tune
 from .common import guarded
 
 
@@ -23,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     certify.add_parser(sub)
     tune.add_parser(sub)
     run.add_parser(sub)
+    campaign.add_parser(sub)
     return p
 
 

@@ -1,0 +1,320 @@
+"""``thrust-nmpc campaign``: regions of attraction and Monte-Carlo closed loops on Dask.
+
+    thrust-nmpc campaign roa scenario1 --slice y,vy --grid 101x101 --out DIR
+    thrust-nmpc campaign roa scenario3 --slice x,y --grid 21x21 --out DIR      # u-NMPC: closed loops + certified set
+    thrust-nmpc campaign rays scenario1 --directions 1000 --out DIR [--ellipsoid-samples 1000]
+    thrust-nmpc campaign montecarlo scenario3 --samples 10000 --out DIR [--seed 0]
+    ... [--scheduler tcp://HOST:8786] [--workers N] [--restart] [--retry-errors]
+
+DESIGN is a scenario file (or packaged name: ``1`` … ``4``, ``scenario3``) or a design file.  For
+NMPC-t the region is X_N (feasibility, :mod:`thrust_nmpc.analysis.regions`); for u-NMPC the
+empirical region (closed loops: ``--steps``, ``--settle``, ``--tol``) beside the certified set
+{V_N <= c_ℓ} of the growth horizon certificate (when it certifies the horizon); for u_loc
+(Scenario 4) the empirical region.  Each campaign writes into its own folder under ``--out``: its
+Parquet parts, ``<name>.parquet`` and ``<name>.csv`` (every point), and the figure.  A second run
+with the same ``--out`` resumes (finished tasks are not recomputed).  Exit codes: 0 done, 1 some
+tasks raised (error rows), 2 bad input, 130 Ctrl-C (what was computed is kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import ParameterError
+from .common import (EXIT_FAILED, EXIT_OK, OutputDir, finite_float, positive_float, positive_int, report_stale,
+                     setup_logging)
+
+
+def _slice(text: str) -> tuple[str, str]:
+    parts = tuple(s.strip() for s in text.split(","))
+    if len(parts) != 2 or not all(parts) or parts[0] == parts[1]:
+        raise argparse.ArgumentTypeError(f"{text!r} must be two different state names, e.g. y,vy")
+    return parts
+
+
+def _grid(text: str) -> tuple[int, int]:
+    try:
+        a, b = (int(s) for s in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be NAxNB, e.g. 101x101") from None
+    if a < 2 or b < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: each size must be >= 2")
+    return a, b
+
+
+def _half_width(text: str) -> tuple[str, float]:
+    name, _, v = text.partition("=")
+    try:
+        w = float(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be STATE=HALF_WIDTH, e.g. vy=3") from None
+    if not name or not w > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be STATE=HALF_WIDTH with a width > 0")
+    return name, w
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default=None, help="output folder (default out/campaigns/<command>)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler (e.g. tcp://host:8786); default: a LocalCluster on this machine")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--psi", type=finite_float, default=0.0, help="yaw ψ [rad] (default 0)")
+    p.add_argument("--restart", action="store_true", help="discard the results of another campaign in the folder")
+    p.add_argument("--retry-errors", action="store_true", help="re-run the tasks whose rows are errors")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _closed_loop_args(p) -> None:
+    p.add_argument("--steps", type=positive_int, default=100, help="closed-loop steps (default 100 = 10 s)")
+    p.add_argument("--settle", type=positive_float, default=1.0,
+                   help="converged: every state within --tol of rest over the last SETTLE seconds (default 1)")
+    p.add_argument("--tol", type=positive_float, default=0.01, help="see --settle (default 0.01)")
+
+
+def add_parser(sub) -> None:
+    c = sub.add_parser("campaign", help="regions of attraction and Monte-Carlo campaigns on Dask",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    cs = c.add_subparsers(dest="campaign", required=True)
+    r = cs.add_parser("roa", help="a 2-D slice of the region of attraction")
+    r.add_argument("design", help="scenario or design file (or packaged name)")
+    r.add_argument("--slice", type=_slice, default=("y", "vy"), help="two state names (default y,vy)")
+    r.add_argument("--grid", type=_grid, default=(101, 101), help="points per axis, NAxNB (default 101x101)")
+    r.add_argument("--half-width", type=_half_width, action="append", default=[], metavar="STATE=W",
+                   help="half-width of the slice along a state (default 0.6 for positions, 1.5 for velocities)")
+    r.add_argument("--horizon", type=positive_int, default=None, help="horizon N (default: the design's)")
+    _closed_loop_args(r)
+    _common(r)
+    r.set_defaults(func=run_roa)
+    y = cs.add_parser("rays", help="bisection of the region of attraction along random rays")
+    y.add_argument("design", help="scenario or design file (or packaged name)")
+    y.add_argument("--directions", type=positive_int, default=200, help="number of random directions (default 200)")
+    y.add_argument("--seed", type=int, default=0, help="seed of the directions (default 0)")
+    y.add_argument("--r-max", type=positive_float, default=2.0, help="largest radius searched (default 2)")
+    y.add_argument("--ray-tol", type=positive_float, default=0.01, help="bisection tolerance (default 0.01)")
+    y.add_argument("--ellipsoid-samples", type=int, default=0,
+                   help="NMPC-t: verify the inner ellipsoid fitted to the rays with this many samples (default 0)")
+    y.add_argument("--horizon", type=positive_int, default=None, help="horizon N (default: the design's)")
+    _closed_loop_args(y)
+    _common(y)
+    y.set_defaults(func=run_rays)
+    m = cs.add_parser("montecarlo", help="closed loops from random x0, ψ and plant mismatch")
+    m.add_argument("design", metavar="SCENARIO", help="scenario file (or packaged name)")
+    m.add_argument("--samples", type=positive_int, default=1000, help="number of samples (default 1000)")
+    m.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    m.add_argument("--steps", type=positive_int, default=None, help="closed-loop steps (default: the scenario's)")
+    _common(m)
+    m.set_defaults(func=run_montecarlo)
+
+
+# ---------------------------------------------------------------- shared
+def _load(args):
+    """(scenario, problem or None): the scenario of a scenario file, or one at rest for a design file."""
+    from ..io.scenarios import load_controller_config, load_scenario, scenario_path
+    from ..nmpc.problem import NMPCProblem
+    from ..simulation.scenario import Scenario
+    path = scenario_path(args.design)
+    design, settings, constraints = load_controller_config(path)
+    try:
+        sc, _ = load_scenario(path)
+    except ParameterError:                 # a design file: a scenario from rest
+        sc = Scenario(design.spec.name, design, [0.0] * 6, settings=settings, state_constraints=constraints)
+    horizon = getattr(args, "horizon", None)
+    if horizon is not None and sc.controller != "local":
+        sc = sc.with_settings(horizon=horizon)
+    sc = sc.with_settings(mode="persistent", solver="casadi_ipopt") if sc.controller != "local" else sc
+    problem = None if sc.controller == "local" else NMPCProblem(design, N=sc.horizon, state_constraints=constraints)
+    return sc, problem
+
+
+class _Bar:
+    """The progress bar on stderr: redrawn in place on a terminal, else a line every 10 %."""
+
+    def __init__(self, label: str, quiet: bool):
+        self.label, self.quiet, self.tty = label, quiet, sys.stderr.isatty()
+        self.last, self.last_t = -1, 0.0
+
+    def __call__(self, p) -> None:
+        if self.quiet:
+            return
+        step = int(10 * p.done / max(p.total, 1))
+        now = time.monotonic()
+        if self.tty and (now - self.last_t > 0.2 or p.done == p.total):
+            print(f"\r{self.label}: {p.line()}", end="" if p.done < p.total else "\n", file=sys.stderr, flush=True)
+            self.last_t = now
+        elif not self.tty and (step != self.last or p.done == p.total):
+            print(f"{self.label}: {p.line()}", file=sys.stderr, flush=True)
+        self.last = step
+
+
+def _run(campaign, folder: Path, args, label: str):
+    from ..campaigns.engine import run_campaign
+    res = run_campaign(campaign, folder, scheduler=args.scheduler, workers=args.workers, csv=True,
+                       progress=_Bar(label, args.quiet), retry_errors=args.retry_errors, restart=args.restart)
+    print(f"{label}: {res.computed} computed, {res.reused} reused, {res.errors} error row(s), "
+          f"{res.wall_s:.1f} s on {res.workers or '?'} worker(s) -> {folder / (campaign.name + '.csv')}", file=sys.stderr)
+    return res
+
+
+def _files(out: OutputDir, *names: str) -> None:
+    for n in names:
+        out.file(n)
+
+
+def _finish(out: OutputDir, summary: dict, errors: int) -> int:
+    out.file("summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    print(json.dumps(summary, indent=1, default=str))
+    status = EXIT_OK if not errors else EXIT_FAILED
+    report_stale(out, "complete" if status == EXIT_OK else "failed")
+    return status
+
+
+def _certificate(problem):
+    """The growth horizon certificate of a u-NMPC problem's spec at its horizon, or None if N < 2."""
+    from ..certificates.horizon import horizon_certificate
+    if problem.N < 2:
+        return None
+    return horizon_certificate(problem.design.spec.replace(scheme="u-nmpc"), "growth", N=problem.N)
+
+
+# ---------------------------------------------------------------- roa
+def run_roa(args) -> int:
+    from ..analysis import regions as R
+    from ..reports.region_figures import slice_figure
+    setup_logging(verbose=not args.quiet)
+    sc, problem = _load(args)
+    names = problem.model.state_names if problem is not None else tuple(R.DEFAULT_HALF_WIDTH)
+    for s in args.slice:
+        R.state_index(names, s, "--slice")
+    hw = dict(args.half_width)
+    for s in hw:
+        R.state_index(names, s, "--half-width")
+    grid = R.SliceGrid.around(names, args.slice, args.grid, hw, args.psi)
+    out = OutputDir(args.out or f"out/campaigns/roa-{grid.label}", "campaign roa " + args.design)
+    x0 = [float(sc.x0[R.state_index(names, s)]) for s in grid.states]
+    summary = {"design": sc.design.spec.name, "controller": sc.controller, "N": sc.horizon, "slice": grid.label,
+               "grid": list(grid.shape), "ranges": grid.ranges, "psi": grid.psi}
+    errors = 0
+    try:
+        if sc.controller == "nmpc-t":
+            res = _run(R.slice_campaign(problem, grid), out.path / "X_N", args, "X_N")
+            t = res.table
+            chk = R.cross_check(t, problem, grid)
+            errors += res.errors
+            summary.update(X_N_share=R.area_fraction(t, "feasible"), X_f_share=R.area_fraction(t, "in_Xf"),
+                           wall_s=res.wall_s, cross_check=chk)
+            regions = [("$X_N$ (feasible, verified)", t, "feasible"), ("$X_f$", t, "in_Xf")]
+        else:
+            res = _run(R.closed_loop_slice_campaign(sc, grid, args.steps, settle_s=args.settle, tol=args.tol),
+                       out.path / "empirical", args, "closed loops")
+            errors += res.errors
+            regions = [("empirical region (closed loops)", res.table, "converged")]
+            summary.update(empirical_share=R.area_fraction(res.table, "converged"), wall_s=res.wall_s)
+            if problem is not None:
+                cert = _certificate(problem)
+                summary.update(certificate_alpha=cert.alpha if cert else None,
+                               certificate_level=cert.sublevel if cert else None)
+                if cert is not None and cert.certified:
+                    cres = _run(R.value_slice_campaign(problem, grid, cert.sublevel), out.path / "certified", args,
+                                "certified set")
+                    errors += cres.errors
+                    regions.append(("certified $\\{V_N \\leq c_\\ell\\}$", cres.table, "certified"))
+                    summary["certified_share"] = R.area_fraction(cres.table, "certified")
+                else:
+                    summary["certified_share"] = 0.0
+                    summary["note"] = (f"the growth certificate does not certify N = {problem.N} "
+                                       f"(alpha = {cert.alpha:.3g} <= 0): no certified set" if cert else "N < 2")
+    except KeyboardInterrupt:
+        report_stale(out, "interrupted")
+        raise
+    fig = out.file(f"{grid.label}.png")
+    slice_figure(grid, fig, regions, x0, f"{sc.name} ({sc.controller}, N = {sc.horizon}): {grid.label} slice")
+    return _finish(out, summary, errors)
+
+
+# ---------------------------------------------------------------- rays
+def run_rays(args) -> int:
+    from ..analysis import regions as R
+    from ..reports.region_figures import ray_figure
+    setup_logging(verbose=not args.quiet)
+    sc, problem = _load(args)
+    nx = problem.nx if problem is not None else 6
+    D = R.random_directions(args.directions, nx, args.seed)
+    out = OutputDir(args.out or "out/campaigns/rays", "campaign rays " + args.design)
+    summary = {"design": sc.design.spec.name, "controller": sc.controller, "N": sc.horizon,
+               "directions": args.directions, "seed": args.seed, "r_max": args.r_max, "tol": args.ray_tol}
+    errors, series = 0, []
+    try:
+        if sc.controller == "nmpc-t":
+            res = _run(R.ray_campaign(problem, D, args.r_max, args.ray_tol, args.psi), out.path / "X_N", args, "rays")
+            errors += res.errors
+            t = res.table
+            series = [("$X_N$", t["radius"].to_numpy()), ("$X_f$", t["Xf_radius"].to_numpy())]
+            level = R.inner_ellipsoid_level(t, problem.P, problem.model.state_names)
+            summary.update(radius_median=float(t["radius"].median()), radius_min=float(t["radius"].min()),
+                           Xf_radius_median=float(t["Xf_radius"].median()), inner_level=level,
+                           inner_level_over_delta=level / problem.delta, wall_s=res.wall_s)
+            if args.ellipsoid_samples > 0:
+                e = _run(R.ellipsoid_campaign(problem, level, args.ellipsoid_samples, args.seed, args.psi),
+                         out.path / "ellipsoid", args, "inner ellipsoid")
+                errors += e.errors
+                lv = R.verified_level(e.table, problem.P, problem.model.state_names, level)
+                summary.update(ellipsoid_samples=args.ellipsoid_samples,
+                               ellipsoid_feasible_share=R.area_fraction(e.table, "feasible"),
+                               verified_level=lv, verified_level_over_delta=lv / problem.delta)
+        else:
+            res = _run(R.closed_loop_ray_campaign(sc, D, args.r_max, args.ray_tol, args.steps, args.psi),
+                       out.path / "empirical", args, "closed-loop rays")
+            errors += res.errors
+            series = [("empirical", res.table["radius"].to_numpy())]
+            summary.update(empirical_radius_median=float(res.table["radius"].median()), wall_s=res.wall_s)
+            if problem is not None:
+                cert = _certificate(problem)
+                if cert is not None and cert.certified:
+                    c = _run(R.value_ray_campaign(problem, D, cert.sublevel, args.r_max, args.ray_tol, args.psi),
+                             out.path / "certified", args, "certified rays")
+                    errors += c.errors
+                    series.append(("certified", c.table["radius"].to_numpy()))
+                    ratio = c.table["radius"].to_numpy() / res.table["radius"].to_numpy()
+                    summary.update(certified_radius_median=float(c.table["radius"].median()),
+                                   certified_over_empirical_median=float(_nanmedian(ratio)))
+                else:
+                    summary["note"] = f"no certified set at N = {problem.N} (growth certificate)"
+    except KeyboardInterrupt:
+        report_stale(out, "interrupted")
+        raise
+    ray_figure(out.file("rays.png"), series, f"{sc.name} ({sc.controller}, N = {sc.horizon}): radius per direction")
+    return _finish(out, summary, errors)
+
+
+def _nanmedian(a):
+    import numpy as np
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if len(a) else float("nan")
+
+
+# ---------------------------------------------------------------- montecarlo
+def run_montecarlo(args) -> int:
+    from ..campaigns.montecarlo import montecarlo_campaign
+    from ..io.scenarios import load_scenario, scenario_path
+    setup_logging(verbose=not args.quiet)
+    sc, _ = load_scenario(scenario_path(args.design))
+    if sc.controller != "local":
+        sc = sc.with_settings(mode="persistent", solver="casadi_ipopt")
+    out = OutputDir(args.out or "out/campaigns/montecarlo", "campaign montecarlo " + args.design)
+    try:
+        res = _run(montecarlo_campaign(sc, args.samples, args.seed, args.steps), out.path / "montecarlo", args,
+                   "montecarlo")
+    except KeyboardInterrupt:
+        report_stale(out, "interrupted")
+        raise
+    t = res.table
+    summary = {"scenario": sc.name, "samples": args.samples, "seed": args.seed,
+               "converged_share": float(t["converged"].astype(bool).mean()) if "converged" in t else float("nan"),
+               "median_convergence_s": float(t["convergence_s"].median()) if "convergence_s" in t else float("nan"),
+               "wall_s": res.wall_s, "errors": res.errors}
+    return _finish(out, summary, res.errors)
