@@ -28,6 +28,7 @@ NMPC-t by recursive feasibility), telling "infeasible" from "the solver failed".
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 
@@ -178,6 +179,21 @@ def verify_plan(problem: NMPCProblem, x0, psi: float, U) -> tuple[bool, float, s
     return True, v, ""
 
 
+def _one_blas_thread():
+    """A context limiting BLAS to one thread (threadpoolctl, when installed; else nothing)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+            _CONTROLLER = ThreadpoolController()
+        except ImportError:
+            _CONTROLLER = False
+    return _CONTROLLER.limit(limits=1, user_api="blas") if _CONTROLLER else contextlib.nullcontext()
+
+
+_CONTROLLER = None
+
+
 class _Reached(Exception):
     def __init__(self, u, value):
         super().__init__()
@@ -265,7 +281,13 @@ class FeasibilityOracle:
         return None
 
     def classify(self, x0, warm: bool = True) -> Feasibility:
-        """The verdict for x0 (module doc); ``warm=False`` ignores the hints."""
+        """The verdict for x0 (module doc); ``warm=False`` ignores the hints.  BLAS runs on one
+        thread meanwhile (L-BFGS-B's tiny products are many times slower with a threaded BLAS on
+        a busy machine)."""
+        with _one_blas_thread():
+            return self._classify(x0, warm)
+
+    def _classify(self, x0, warm: bool) -> Feasibility:
         t0 = time.perf_counter()
         x0, _ = check_measurement(x0, self.psi, self.problem.nx)
         pr, delta, psi = self.problem, self.problem.delta, self.psi

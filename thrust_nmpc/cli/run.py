@@ -242,32 +242,41 @@ def _experiment(args) -> int:
 
 
 def _sweep(args, scenarios, out) -> int:
-    """The robustness sweep with the command line's settings (mode, solver, options, policy, steps),
-    a progress line per point; on Ctrl-C the points so far are written, marked interrupted."""
+    """The robustness sweep with the command line's settings (mode, solver, options, policy, steps)
+    as a campaign on a local Dask cluster (:func:`~thrust_nmpc.simulation.robustness.sweep_campaign`;
+    its parts in ``robustness-campaign/``, so an interrupted sweep resumes), a progress line per
+    point; on Ctrl-C the points so far are written, marked interrupted.  Exit 1 if a point raised."""
+    from ..campaigns.engine import run_campaign
+    from ..campaigns.store import META_COLUMNS
     from ..reports.markdown import markdown
-    from ..simulation.robustness import summarise_sweep, sweep_point, sweep_points
-    steps = args.steps or 100
-    rows = []
-    todo = [(sc, *pt) for sc in scenarios for pt in sweep_points()]
+    from ..simulation.robustness import summarise_sweep, sweep_campaign
+    campaign = sweep_campaign(scenarios, args.steps or 100)
+
+    def progress(p):
+        print(f"[sweep {p.done}/{p.total}] {p.line()}", file=sys.stderr, flush=True)
+
+    def points_of(table):
+        errors = table[table["error"] != ""]
+        for _, r in errors.iterrows():
+            print(f"  sweep point {r['task']} raised: {r['error']}", file=sys.stderr)
+        return table[table["error"] == ""].drop(columns=[c for c in META_COLUMNS if c in table]), len(errors)
+
     try:
-        for i, (sc, axis, v, ps, comp) in enumerate(todo, 1):
-            rows.append(sweep_point(sc, axis, v, ps, comp, steps))
-            r = rows[-1]
-            print(f"[sweep {i}/{len(todo)}] {sc.name}: {axis} = {v}: "
-                  + ("stabilized" if r["stabilized"] else "not stabilized") + f", residual {r['amplitude_m']:.3g} m",
-                  file=sys.stderr, flush=True)
-    except RunInterrupted:
-        pts = pd.DataFrame(rows)
-        pts["interrupted_sweep"] = True
-        pts.to_csv(out.file("robustness_points.csv"), index=False)
+        res = run_campaign(campaign, out.path / "robustness-campaign", progress=None if args.quiet else progress,
+                           restart=True)
+    except RunInterrupted as exc:
+        if exc.partial is not None:
+            pts, _ = points_of(exc.partial.table)
+            pts["interrupted_sweep"] = True
+            pts.to_csv(out.file("robustness_points.csv"), index=False)
         raise
-    points = pd.DataFrame(rows)
+    points, n_err = points_of(res.table)
     points.to_csv(out.file("robustness_points.csv"), index=False)
     summary = summarise_sweep(points)
     summary.to_csv(out.file("robustness.csv"), index=False)
     out.file("robustness.md").write_text(markdown(summary))
     print(markdown(summary))
-    return EXIT_OK
+    return EXIT_FAILED if n_err else EXIT_OK
 
 
 if __name__ == "__main__":

@@ -9,6 +9,10 @@ that it and every smaller value stabilize, and the residual motion at each point
 (``amplitude_m``), which shows limit cycles (e.g. the one-step delay without compensation).  On the
 delay axis the controller is run both as the paper's (uncompensated) and predicting through its
 own queued outputs (``delay_steps`` equal to the plant's: "compensated").
+
+The points are independent: :func:`sweep_campaign` makes them a campaign
+(:mod:`thrust_nmpc.campaigns`, one :func:`sweep_point` task per point) that ``thrust-nmpc run
+experiment --sweep`` runs on Dask; :func:`robustness_sweep` runs them here, one after the other.
 """
 
 from __future__ import annotations
@@ -48,6 +52,19 @@ def sweep_point(scenario: Scenario, axis: str, value, plant: PlantSettings, comp
     sc = scenario.with_settings(delay_steps=plant.delay_steps if compensated else 0)
     r = run_closed_loop(sc, options=RunOptions(plant=plant, steps=steps))
     return {"controller": scenario.name, "axis": axis, "value": value, **assess(r, scenario.design.spec.vehicle)}
+
+
+def sweep_campaign(scenarios, steps: int = 100, grid: dict | None = None, delay_compensation_too: bool = True,
+                   name: str = "robustness"):
+    """The sweep of every scenario of ``scenarios`` as a campaign of :func:`sweep_point` tasks."""
+    from ..campaigns.engine import Campaign, Task
+    tasks, spec = [], {"steps": steps, "grid": grid or DEFAULT_GRID, "scenarios": []}
+    for sc in scenarios:
+        spec["scenarios"].append({"name": sc.name, "controller": sc.controller, "horizon": sc.horizon,
+                                  "settings": repr(sc.settings), "x0": sc.x0.tolist()})
+        for axis, v, ps, comp in sweep_points(grid, delay_compensation_too):
+            tasks.append(Task(f"{sc.name}/{axis}/{v}", sweep_point, (sc, axis, v, ps, comp, steps)))
+    return Campaign(name, tasks, spec)
 
 
 def summarise_sweep(points: pd.DataFrame) -> pd.DataFrame:
