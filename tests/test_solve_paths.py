@@ -1,6 +1,6 @@
 """Every solve path gives the same closed loop: each (mode, solver) pair of the registry — rebuild
-through SolverFactory, persistent PyNumero/cyipopt, the compiled CasADi backend (IPOPT, fatrop) and
-another NL solver (ripopt) — and the backend registry itself."""
+through SolverFactory, persistent PyNumero/cyipopt, the compiled CasADi backend (IPOPT, fatrop),
+the SQP with HPIPM (casadi_sqp) and another NL solver (ripopt) — and the backend registry itself."""
 import numpy as np
 import pyomo.environ as pyo
 import pytest
@@ -12,7 +12,7 @@ from thrust_nmpc.nmpc import (Controller, ControllerSettings, NMPCProblem, Solve
 from thrust_nmpc.nmpc.backends.casadi import CasadiSolver
 from thrust_nmpc.simulation import RunOptions, run_closed_loop
 
-SOLVERS = ["cyipopt", "casadi_ipopt", "casadi_fatrop", "ripopt"]
+SOLVERS = ["cyipopt", "casadi_ipopt", "casadi_fatrop", "casadi_sqp", "ripopt"]
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +45,8 @@ def test_registry_backends():
     reg = registered_backends()
     assert reg[("persistent", "cyipopt")].endswith("PynumeroBackend")
     assert reg[("persistent", "casadi_fatrop")].endswith("CompiledBackend")
+    assert reg[("persistent", "casadi_sqp")].endswith("casadi_sqp:SqpBackend")
+    assert reg[("persistent", "casadi_sqp_rti")].endswith("casadi_sqp:RtiBackend")
     assert reg[("rebuild", "*")].endswith("RebuildBackend") and reg[("persistent", "*")].endswith("PyomoPersistentBackend")
     with pytest.raises(ParameterError, match="already registered"):
         register_backend("persistent", "cyipopt", lambda *a: None)
@@ -96,7 +98,7 @@ def test_casadi_plugin_cache_is_bounded(scen):
     assert len(opt._cache) == CasadiSolver.CACHE_SIZE
 
 
-@pytest.mark.parametrize("solver", ["cyipopt", "casadi_ipopt", "casadi_fatrop"])
+@pytest.mark.parametrize("solver", ["cyipopt", "casadi_ipopt", "casadi_fatrop", "casadi_sqp"])
 def test_yaw_is_honoured_on_every_path(scen, solver):
     """ψ ≠ 0 enters every path as a measurement: the plan equals the rebuild path's."""
     sc = scen["3"]

@@ -10,6 +10,13 @@ constraint violation and a complementarity of 1e-2, here 1e-8, with the dual inf
 dynamics, the input bounds and the terminal constraint to 1e-8 and is optimal to 1e-6, and counts
 as a success on every path (:mod:`.result`).  Such ends happen on degenerate steps (inputs at
 their bounds with vanishing multipliers), where IPOPT's last digits converge slowly.
+
+The SQP paths (``casadi_sqp``, ``casadi_sqp_rti``; :mod:`.backends.casadi_sqp`) converge to 1e-9 in
+the primal infeasibility and the Lagrangian gradient (sqpmethod's own test, absolute), with
+complementarity checked to 1e-8 by thrust_nmpc, on QPs that HPIPM solves to residuals of 1e-10.
+Tight QP residuals matter: the SQP's multipliers are the last QP's, so its test cannot pass below
+the QP tolerance; 1e-10 keeps the closed loop within 1e-9 of IPOPT's on Scenarios 1-3
+(``results/benchmark.md``).  Why each value is what it is is said next to it.
 """
 
 from __future__ import annotations
@@ -38,6 +45,31 @@ IPOPT_COLD = {"warm_start_init_point": "no", "mu_init": 0.1}
 #: "acceptable" termination (a looser overall tolerance only) is switched off, so that it ends at
 #: ``tol`` or fails: the acceptable level of the success rule is IPOPT's tightened one alone.
 FATROP = {"tol": 1e-9, "print_level": 0, "acceptable_iter": 10**9}
+
+
+#: CasADi's sqpmethod on the SQP paths (user options ``sqp.NAME``).  ``min_step_size`` is (almost)
+#: off: near the solution of a long horizon (Scenario 2) a full step can be below sqpmethod's
+#: default 1e-10 while the gradient test still needs one more iteration; the iteration limit and
+#: the convergence check end such solves instead.
+SQP = {"max_iter": 50, "tol_pr": 1e-9, "tol_du": 1e-9, "min_step_size": 1e-16, "print_header": False,
+       "print_iteration": False, "print_status": False, "print_time": False}
+#: HPIPM, the QP solver of the SQP paths (user options ``hpipm.NAME``): its "robust" mode, residual
+#: tolerances 1e-10 (module doc), at most 50 interior-point iterations per QP
+HPIPM = {"mode": "robust", "iter_max": 50, "res_g_max": 1e-10, "res_b_max": 1e-10, "res_d_max": 1e-10,
+         "res_m_max": 1e-10}
+#: CasADi's HPIPM interface bounds every variable and replaces infinite bounds of the QP step by
+#: ±this (user option ``hpipm.inf``).  CasADi's default 1e8 makes HPIPM's residuals stall above
+#: 1e-10 (it ends at its iteration limit); 1e4 (m, m/s) is never active in a step of these NMPC
+#: problems, and a step that reaches it, or a multiplier on it, fails the convergence check.
+HPIPM_INF = 1e4
+#: Hessian of the SQP paths: "exact" (regularised only when a solve fails with it), "convexified"
+#: or "gauss-newton" (:mod:`.backends.casadi_sqp`; user option ``hessian``)
+SQP_HESSIAN = "exact"
+#: complementarity tolerance of the SQP convergence check (user option ``tol_compl``)
+SQP_COMPLEMENTARITY = 1e-8
+#: an RTI plan violating the NLP's constraints (the dynamics defect of its linearisation) by more
+#: than this fails the step (user option ``rti.max_defect``)
+RTI_MAX_DEFECT = 1e-2
 
 
 def ipopt_options(warm: bool, user: dict | None = None) -> dict:

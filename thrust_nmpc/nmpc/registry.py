@@ -2,7 +2,9 @@
 
 A backend is an object with ``name``, ``setup_s`` (one-off set-up before the first measurement),
 ``solve(x, psi, guess=None) -> SolveResult`` (``guess``: an initial (x(0..N), u(0..N-1)) replacing
-the warm start, for restarts) and ``reset()`` (drop the warm start); a factory makes it from
+the warm start, for restarts) and ``reset()`` (drop the warm start); optionally ``prepare(psi=None)
+-> float`` (a real-time backend's preparation phase before the next measurement, see
+:meth:`~.solver.NMPCSolver.prepare`) and ``realtime = True``; a factory makes it from
 ``(problem, solver, options)``.  :func:`make_backend` looks up (mode, solver), then (mode, "*").
 Built in:
 
@@ -14,6 +16,10 @@ mode                       solver                     backend
                                                       IPOPT through one cyipopt problem, warm start
 ``persistent``             ``casadi_ipopt``,          ``casadi-compiled``: converted once to CasADi
                            ``casadi_fatrop``
+``persistent``             ``casadi_sqp``             ``casadi-sqp``: the same conversion, SQP with
+                                                      HPIPM on the stage-wise QPs, converged
+``persistent``             ``casadi_sqp_rti``         ``casadi-sqp-rti``: one real-time SQP
+                                                      iteration per step (preparation + feedback)
 ``persistent``             any other name             ``pyomo-persistent``: one Pyomo model, mutable
                                                       measurement, warm start, ``SolverFactory``
 =========================  =========================  ==============================================
@@ -50,6 +56,8 @@ _BACKENDS: dict[tuple[str, str], str | Callable] = {
     ("persistent", "cyipopt"): "thrust_nmpc.nmpc.backends.pynumero:PynumeroBackend",
     ("persistent", "casadi_ipopt"): "thrust_nmpc.nmpc.backends.casadi:CompiledBackend",
     ("persistent", "casadi_fatrop"): "thrust_nmpc.nmpc.backends.casadi:CompiledBackend",
+    ("persistent", "casadi_sqp"): "thrust_nmpc.nmpc.backends.casadi_sqp:SqpBackend",
+    ("persistent", "casadi_sqp_rti"): "thrust_nmpc.nmpc.backends.casadi_sqp:RtiBackend",
 }
 
 

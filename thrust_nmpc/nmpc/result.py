@@ -23,10 +23,12 @@ import numpy as np
 
 #: statuses that count as a successful solve (module doc)
 SUCCESS = ("optimal", "acceptable")
+#: the status of a real-time iteration: a success only on a real-time backend (module doc)
+RTI = "rti"
 #: normalised statuses
 STATUSES = ("optimal", "acceptable", "infeasible", "max_iterations", "max_time", "diverging",
             "restoration_failed", "numerical_error", "invalid_option", "stopped", "error", "crashed",
-            "not_available")
+            "not_available", RTI)
 
 #: IPOPT's ApplicationReturnStatus codes -> normalised status
 IPOPT_CODES = {
@@ -48,6 +50,24 @@ IPOPT_NAMES = {
     "Invalid_Number_Detected": "numerical_error", "Unrecoverable_Exception": "error",
     "NonIpopt_Exception_Thrown": "error", "Insufficient_Memory": "error", "Internal_Error": "error",
 }
+
+
+#: HPIPM's return codes (d_ocp_qp_ipm_solve) -> normalised status
+HPIPM_CODES = {0: "optimal", 1: "max_iterations", 2: "numerical_error", 3: "numerical_error"}
+
+
+def succeeded(status: str, realtime: bool = False) -> bool:
+    """The success rule (module doc): ``status`` in :data:`SUCCESS`, or — on a real-time backend
+    only — the RTI status."""
+    return status in SUCCESS or (realtime and status == RTI)
+
+
+def hpipm_status(code) -> str:
+    """Normalised status of an HPIPM return code (2: minimum step length, 3: NaN in the iterates)."""
+    try:
+        return HPIPM_CODES.get(int(code), "error")
+    except (TypeError, ValueError):
+        return "error"
 
 
 def ipopt_status(code: int) -> str:

@@ -53,6 +53,14 @@ class NMPCSolver:
         """Drop the warm start."""
         self.backend.reset()
 
+    def prepare(self, psi: float | None = None) -> float:
+        """The preparation phase of a real-time backend (``casadi_sqp_rti``: shift, linearise and
+        set up the next QP), to call after a step while waiting for the next measurement (yaw
+        ``psi`` expected, default the last one); returns its wall time.  Other backends have no
+        such phase: 0.0."""
+        prep = getattr(self.backend, "prepare", None)
+        return float(prep(psi)) if prep is not None else 0.0
+
     def solve(self, x, psi: float = 0.0, guess=None) -> SolveResult:
         """Solve from the measurement (x_k, ψ_k) (warm-started, or from ``guess``), restarting on
         failure (module doc)."""

@@ -16,6 +16,7 @@ from .result import SUCCESS, ipopt_status
 HINTS = {
     "casadi_ipopt": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (or pip install casadi).",
     "casadi_fatrop": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (or pip install casadi).",
+    "casadi_sqp": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (CasADi with sqpmethod and HPIPM).",
     "cyipopt": "SolverFactory('cyipopt') needs the cyipopt module (pip install cyipopt-wheels) and PyNumero's "
                "ASL library: run `bash tools/setup_env.sh` (or `make setup`).",
     "ripopt": "pip install pyomo-ripopt (an NL-file solver binary for SolverFactory).",
@@ -24,7 +25,7 @@ HINTS = {
 }
 #: modules whose import registers a solver name with SolverFactory
 PLUGINS = {"ripopt": "pyomo_ripopt", "casadi_ipopt": "thrust_nmpc.nmpc.backends.casadi",
-           "casadi_fatrop": "thrust_nmpc.nmpc.backends.casadi"}
+           "casadi_fatrop": "thrust_nmpc.nmpc.backends.casadi", "casadi_sqp": "thrust_nmpc.nmpc.backends.casadi_sqp"}
 
 _TERMINATION = {
     TC.optimal: "optimal", TC.locallyOptimal: "optimal", TC.globallyOptimal: "optimal",

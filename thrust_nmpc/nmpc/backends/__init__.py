@@ -1,6 +1,8 @@
 """The built-in solve paths (see :mod:`thrust_nmpc.nmpc.registry`): ``rebuild``, ``pyomo_persistent``,
-``pynumero`` (persistent cyipopt) and ``casadi`` (compiled; also the ``SolverFactory`` plugins
-``casadi_ipopt``/``casadi_fatrop``, registered by importing this package).  The others are
-imported when first used."""
+``pynumero`` (persistent cyipopt), ``casadi`` (compiled; also the ``SolverFactory`` plugins
+``casadi_ipopt``/``casadi_fatrop``) and ``casadi_sqp`` (SQP with HPIPM, converged or real-time;
+also the ``SolverFactory`` plugin ``casadi_sqp``); the plugins are registered by importing this
+package.  The others are imported when first used."""
 
 from . import casadi  # noqa: F401  (SolverFactory.register of casadi_ipopt, casadi_fatrop)
+from . import casadi_sqp  # noqa: F401  (SolverFactory.register of casadi_sqp)

@@ -19,16 +19,20 @@ Two ways in:
 Install with ``pip install thrust_nmpc[casadi]`` (or ``pip install casadi``); casadi itself is
 imported only when a model is converted.
 
-The expression conversion walks the Pyomo expression tree (the same idea as the Pyomo-to-CasADi
-visitor of ``pyomo.dae.simulator``): variables and mutable parameters become SX symbols, unary
-functions map to their CasADi counterparts, every other node applies its own operation.
+The conversion (:class:`CasadiNLP`) is the one every compiled path uses, also the SQP paths of
+:mod:`.casadi_sqp` (``casadi_sqp``, ``casadi_sqp_rti``), which only order the constraint rows in
+HPIPM's stage-wise form and build another solver on it (:class:`CompiledNLP` and
+:class:`CompiledBackend` are their base classes).  It walks the Pyomo expression tree (the same
+idea as the Pyomo-to-CasADi visitor of ``pyomo.dae.simulator``): variables and mutable parameters
+become SX symbols, unary functions map to their CasADi counterparts, every other node applies its
+own operation.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import time
-from collections import OrderedDict
+from collections import OrderedDict, namedtuple
 
 import numpy as np
 import pyomo.environ as pyo
@@ -96,57 +100,66 @@ def solver_options(plugin: str, options: dict, warm: bool) -> dict:
     return opts
 
 
-class _Compiled:
-    """The CasADi NLP of one Pyomo model.
+#: constraint-row layouts of a staged model (:class:`CasadiNLP`)
+LAYOUTS = ("fatrop", "ocp")
 
-    For thrust_nmpc's NMPC models (``staged``), variables are ordered stage-wise
-    [x(0), u(0), x(1), u(1), ..., x(N)] and constraints [initial, dynamics(0) (+ state constraints
-    of x(1)), ..., dynamics(N-1) (+ those of x(N)), terminal], the structure fatrop detects."""
 
-    def __init__(self, model, plugin: str, options: dict, warm: bool = False):
+class CasadiNLP:
+    """The CasADi NLP of one Pyomo model: the one conversion every compiled path uses.
+
+    ``w`` (SX, the variables), ``p`` (SX, the mutable parameters, in the order of ``param_objs``),
+    ``f``, ``g`` (SX), bounds ``lbg, ubg, lbx, ubx`` and ``eq`` (equality rows).
+
+    For thrust_nmpc's NMPC models (``staged``: ``m.x``, ``m.u``, ``m.initial``, ``m.dynamics``;
+    any state dimension), variables are ordered stage-wise [x(0), u(0), x(1), ..., x(N)]
+    (``ix``, ``iu`` index them) and each constraint row carries a tag (kind, stage, index), kind
+    one of ``initial``, ``dynamics``, ``state`` (21), ``terminal`` (7c), ``other``.  The rows
+    follow ``layout``:
+
+    * ``"fatrop"``: [initial, dynamics(0) + state(1), ..., dynamics(N-1) + state(N), terminal,
+      other] — what fatrop's structure detection reads;
+    * ``"ocp"``: [dynamics(0), initial, dynamics(1), state(1), ..., dynamics(N-1), state(N-1),
+      state(N), terminal] — HPIPM's OCP form: each stage's gap rows x(k+1) − F(x(k), u(k)) followed
+      by the constraints on (x(k), u(k)) alone; the initial constraint belongs to stage 0, the state
+      constraints of x(N) and the terminal constraint (7c) to the last stage.  ``stage_rows[k]`` is
+      the number of such rows of stage k (HPIPM's ``ng``).  Every constraint must belong to a stage.
+    """
+
+    def __init__(self, model, layout: str = "fatrop"):
         _casadi()
-        t0 = time.perf_counter()
-        self.model = model
-        staged = all(hasattr(model, c) for c in ("x", "u", "Iu", "J", "L", "initial", "dynamics"))
-        if staged:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout={layout!r} is not one of {LAYOUTS}")
+        self.model, self.layout = model, layout
+        self.staged = all(hasattr(model, c) for c in ("x", "u", "Iu", "J", "L", "initial", "dynamics"))
+        if self.staged:
             N, nx, nu = len(model.Iu), len(model.J), len(model.L)
+            self.N, self.nx, self.nu = N, nx, nu
             order = []
             for i in range(N + 1):
                 order += [model.x[i, j] for j in range(nx)]
                 if i < N:
                     order += [model.u[i, l] for l in range(nu)]
+            st = nx + nu
+            self.ix = np.array([[i * st + j for j in range(nx)] for i in range(N + 1)])
+            self.iu = np.array([[i * st + nx + l for l in range(nu)] for i in range(N)])
+            cons, self.tags = self._staged_rows(model, layout)
         else:
-            if plugin == "fatrop":
-                raise ValueError("casadi_fatrop needs a thrust_nmpc NMPC model (stage-wise x, u)")
+            if layout == "ocp":
+                raise ValueError("the OCP layout needs a thrust_nmpc NMPC model (stage-wise x, u)")
             order = list(model.component_data_objects(pyo.Var, active=True, descend_into=True))
-        self.vars, self.staged = order, staged
+            cons = list(model.component_data_objects(pyo.Constraint, active=True))
+            self.tags = [("other", -1, k) for k in range(len(cons))]
+        self.vars = order
         syms = [ca.SX.sym(f"w{k}") for k in range(len(order))]
-        self.symbols = {id(v): s for v, s in zip(order, syms)}
-        self.params: dict = {}
-        conv = _ToCasadi(self.symbols, self.params)
+        symbols = {id(v): s for v, s in zip(order, syms)}
+        params: dict = {}
+        conv = _ToCasadi(symbols, params)
 
         def cx(expr):
             return conv.dfs_postorder_stack(expr) if not isinstance(expr, (int, float)) else expr
 
         obj = next(model.component_data_objects(pyo.Objective, active=True))
         f = cx(obj.expr)
-        cons, self.g_block = [], None
-        if staged:
-            cons += [model.initial[j] for j in range(nx)]
-            rows = nx
-            for i in range(N):
-                stage = [model.dynamics[i, j] for j in range(nx)]
-                if hasattr(model, "state"):
-                    stage += [c for (k, r), c in model.state.items() if k == i + 1]
-                rows = len(stage)
-                cons += stage
-            self.g_block = rows                  # constraints per stage after the initial ones
-            if hasattr(model, "terminal"):
-                cons.append(model.terminal)
-            known = {id(c) for c in cons}
-            cons += [c for c in model.component_data_objects(pyo.Constraint, active=True) if id(c) not in known]
-        else:
-            cons = list(model.component_data_objects(pyo.Constraint, active=True))
         g, lbg, ubg, eq = [], [], [], []
         for c in cons:
             body = cx(c.body)
@@ -159,28 +172,71 @@ class _Compiled:
                 g.append(body - cx(up)); lbg.append(-np.inf); ubg.append(0.0); eq.append(False)
             else:
                 g.append(body - cx(lo)); lbg.append(0.0); ubg.append(np.inf); eq.append(False)
-        self.cons = cons
+        self.cons, self.eq = cons, eq
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.lbx = np.array([-np.inf if v.lb is None else v.lb for v in order], float)
         self.ubx = np.array([np.inf if v.ub is None else v.ub for v in order], float)
-        plist = list(self.params.values())
+        plist = list(params.values())
         self.param_objs = [po for po, _ in plist]
-        p = ca.vertcat(*[s for _, s in plist]) if plist else ca.SX(0, 1)
+        self.p = ca.vertcat(*[s for _, s in plist]) if plist else ca.SX(0, 1)
         gv = ca.vertcat(*g)
         if hasattr(ca, "cse"):                    # common subexpressions (e.g. cos ψ in every stage)
             f, gv = ca.cse(f), ca.cse(gv)
-        nlp = {"x": ca.vertcat(*syms), "p": p, "f": f, "g": gv}
-        opts = solver_options(plugin, options, warm)
-        if plugin == "fatrop":
-            opts.update({"structure_detection": "auto", "equality": eq, "debug": False})
-        self.solver = ca.nlpsol("S", plugin, nlp, opts)
-        self.plugin = plugin
-        self.compile_s = time.perf_counter() - t0
-        if staged:
-            st = nx + nu
-            self.nx, self.nu = nx, nu
-            self.ix = np.array([[i * st + j for j in range(nx)] for i in range(N + 1)])
-            self.iu = np.array([[i * st + nx + l for l in range(nu)] for i in range(N)])
+        self.w, self.f, self.g = ca.vertcat(*syms), f, gv
+        if self.staged:
+            pos = {t: k for k, t in enumerate(self.tags)}
+            self._lam_src = np.array([pos.get(self._shift_source(t), k) for k, t in enumerate(self.tags)], int)
+
+    @staticmethod
+    def _staged_rows(model, layout):
+        """Constraint rows of a staged model and their tags, in ``layout`` (class doc)."""
+        N, nx = len(model.Iu), len(model.J)
+        state = {}
+        if hasattr(model, "state"):
+            for (k, r), c in model.state.items():
+                state.setdefault(k, []).append((r, c))
+        initial = [(("initial", 0, j), model.initial[j]) for j in range(nx)]
+        dyn = lambda i: [(("dynamics", i, j), model.dynamics[i, j]) for j in range(nx)]  # noqa: E731
+        st = lambda k: [(("state", k, r), c) for r, c in state.get(k, [])]  # noqa: E731
+        term = [(("terminal", N, 0), model.terminal)] if hasattr(model, "terminal") else []
+        if layout == "fatrop":
+            rows = initial + [row for i in range(N) for row in dyn(i) + st(i + 1)] + term
+        else:
+            rows = dyn(0) + initial + [row for i in range(1, N) for row in dyn(i) + st(i)] + st(N) + term
+        known = {id(c) for _, c in rows}
+        other = [c for c in model.component_data_objects(pyo.Constraint, active=True) if id(c) not in known]
+        if other and layout == "ocp":
+            raise ValueError("the OCP layout places every constraint in a stage; "
+                             f"{[c.name for c in other][:5]} belong to none")
+        rows += [(("other", -1, k), c) for k, c in enumerate(other)]
+        return [c for _, c in rows], [t for t, _ in rows]
+
+    def _shift_source(self, tag):
+        """The row whose multiplier a row takes in the one-stage shift (:meth:`shift_duals`)."""
+        kind, k, j = tag
+        if kind == "initial":
+            return ("dynamics", 0, j)
+        if kind == "dynamics":
+            return ("dynamics", min(k + 1, self.N - 1), j)
+        if kind == "state":
+            return ("state", min(k + 1, self.N), j)
+        return tag
+
+    @property
+    def stage_rows(self) -> list[int]:
+        """Constraint rows of each stage 0..N other than the dynamics (HPIPM's ``ng``)."""
+        ng = [0] * (self.N + 1)
+        for kind, k, _ in self.tags:
+            if kind != "dynamics":
+                ng[k] += 1
+        return ng
+
+    def rows(self, kind: str) -> np.ndarray:
+        """Positions of the rows of one kind."""
+        return np.array([k for k, t in enumerate(self.tags) if t[0] == kind], int)
+
+    def nlp_dict(self) -> dict:
+        return {"x": self.w, "p": self.p, "f": self.f, "g": self.g}
 
     def param_index(self, param) -> int:
         """Position of a Pyomo mutable parameter in the NLP parameter vector."""
@@ -197,35 +253,61 @@ class _Compiled:
 
     def shift_duals(self, lam_g: np.ndarray, lam_x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Multipliers of a staged model shifted by one stage (:func:`..warmstart.shift_sequence`):
-        the costate of the first dynamics block becomes that of the initial constraint."""
-        lam_g, lam_x = lam_g.copy(), lam_x.copy()
-        N, r, nx = len(self.iu), self.g_block, self.nx
-        blocks = lam_g[nx:nx + N * r].reshape(N, r)
-        lam_g[:nx] = blocks[0, :nx]
-        lam_g[nx:nx + N * r] = shift_sequence(blocks).ravel()
+        the costate of the first dynamics block becomes that of the initial constraint, the others
+        (dynamics, state constraints, bounds) move one stage forward, the last repeated."""
+        lam_x = lam_x.copy()
         lam_x[self.ix] = shift_sequence(lam_x[self.ix])
         lam_x[self.iu] = shift_sequence(lam_x[self.iu])
-        return lam_g, lam_x
+        return lam_g[self._lam_src], lam_x
 
-    def solve(self, w0, pval, lam_g0=None, lam_x0=None):
+
+#: one solve of a compiled NLP: success (the rule of :mod:`..result`), normalised status, the
+#: primal-dual solution, the objective, the iterations and the solver's words
+NLPSolution = namedtuple("NLPSolution", "ok status w lam_g lam_x f iterations message stats")
+
+
+class CompiledNLP:
+    """A :class:`CasadiNLP` and the CasADi solver of one plugin (``ipopt``, ``fatrop``); subclasses
+    (:mod:`.casadi_sqp`) change ``layout`` and :meth:`make_solver`."""
+
+    layout = "fatrop"
+
+    def __init__(self, model, plugin: str, options: dict, warm: bool = False):
+        t0 = time.perf_counter()
+        self.nlp = CasadiNLP(model, self.layout)
+        if plugin == "fatrop" and not self.nlp.staged:
+            raise ValueError("casadi_fatrop needs a thrust_nmpc NMPC model (stage-wise x, u)")
+        self.model, self.plugin = model, plugin
+        self.solver = self.make_solver(plugin, dict(options), warm)
+        self.compile_s = time.perf_counter() - t0
+
+    def make_solver(self, plugin: str, options: dict, warm: bool):
+        nlp = self.nlp
+        opts = solver_options(plugin, options, warm)
+        if plugin == "fatrop":
+            opts.update({"structure_detection": "auto", "equality": nlp.eq, "debug": False})
+        return ca.nlpsol("S", plugin, nlp.nlp_dict(), opts)
+
+    def solve(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
         """One solve from the start ``w0`` (and multipliers) with parameters ``pval`` (ordered as
-        ``param_objs``).  Returns (success, normalised status, w, lam_g, lam_x, f, stats)."""
-        args = dict(x0=w0, p=pval, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        ``nlp.param_objs``)."""
+        nlp = self.nlp
+        args = dict(x0=w0, p=pval, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
         if lam_g0 is not None:
             args["lam_g0"], args["lam_x0"] = lam_g0, lam_x0
         r = self.solver(**args)
         st = self.solver.stats()
         name = str(st.get("return_status", ""))
         status = status_from_name(name, bool(st.get("success", False)))
-        ok = status in SUCCESS
-        return (ok, status, np.array(r["x"]).ravel(), np.array(r["lam_g"]).ravel(),
-                np.array(r["lam_x"]).ravel(), float(r["f"]), st)
+        return NLPSolution(status in SUCCESS, status, np.array(r["x"]).ravel(), np.array(r["lam_g"]).ravel(),
+                        np.array(r["lam_x"]).ravel(), float(r["f"]), int(st.get("iter_count", -1)), name, st)
 
 
 class CompiledBackend:
-    """Registry backend (module doc)."""
+    """Registry backend (module doc); subclasses change ``compiled_class`` (:mod:`.casadi_sqp`)."""
 
     name = "casadi-compiled"
+    compiled_class = CompiledNLP
 
     def __init__(self, problem: NMPCProblem, solver: str, options: dict):
         if not solver.startswith("casadi_"):
@@ -236,10 +318,11 @@ class CompiledBackend:
         self.problem = problem
         self.vehicle = problem.design.spec.vehicle
         self.model = build_model(problem, np.zeros(problem.nx), 0.0)
-        self.compiled = c = _Compiled(self.model, solver[len("casadi_"):], dict(options), warm=True)
-        self._pval = np.array([pyo.value(po) for po in c.param_objs], float)
-        self._ix0 = np.array([c.param_index(self.model.x0[j]) for j in range(problem.nx)])
-        self._ipsi = c.param_index(self.model.psi)
+        self.compiled = c = self.compiled_class(self.model, solver[len("casadi_"):], dict(options), warm=True)
+        nlp = c.nlp
+        self._pval = np.array([pyo.value(po) for po in nlp.param_objs], float)
+        self._ix0 = np.array([nlp.param_index(self.model.x0[j]) for j in range(problem.nx)])
+        self._ipsi = nlp.param_index(self.model.psi)
         self.P = problem.design.P
         self.reset()
         self.setup_s = time.perf_counter() - t0
@@ -247,50 +330,66 @@ class CompiledBackend:
     def reset(self) -> None:
         self._w = self._lam_g = self._lam_x = None
 
-    def _start(self, x, psi, guess=None):
-        c = self.compiled
-        if self._w is None or guess is not None:
-            w = np.empty(len(c.vars))
-            X0, U0 = cold_start(self.problem, x, psi) if guess is None else guess
-            w[c.ix], w[c.iu] = X0, U0
-            w[c.ix[0]] = x
-            return w, None, None
+    def _shifted(self, psi):
+        """The previous solution shifted by one stage (:mod:`..warmstart`), x(0) not yet replaced."""
+        nlp = self.compiled.nlp
         w = self._w.copy()
-        Xs, Us = shift_plan(w[c.ix], w[c.iu], psi, self.problem)
-        w[c.ix], w[c.iu] = Xs, Us
-        w[c.ix[0]] = x
-        lam_g, lam_x = c.shift_duals(self._lam_g, self._lam_x)
+        w[nlp.ix], w[nlp.iu] = shift_plan(w[nlp.ix], w[nlp.iu], psi, self.problem)
+        lam_g, lam_x = nlp.shift_duals(self._lam_g, self._lam_x)
         return w, lam_g, lam_x
 
-    def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult:
-        t0 = time.perf_counter()
-        c = self.compiled
+    def _start(self, x, psi, guess=None):
+        nlp = self.compiled.nlp
+        if self._w is None or guess is not None:
+            w = np.empty(len(nlp.vars))
+            w[nlp.ix], w[nlp.iu] = cold_start(self.problem, x, psi) if guess is None else guess
+            w[nlp.ix[0]] = x
+            return w, None, None
+        w, lam_g, lam_x = self._shifted(psi)
+        w[nlp.ix[0]] = x
+        return w, lam_g, lam_x
+
+    def _parameters(self, x, psi) -> np.ndarray:
+        """The NLP parameter vector of the measurement (x_k, ψ)."""
         pval = self._pval
         pval[self._ix0] = x
         pval[self._ipsi] = psi
+        return pval
+
+    def _crashed(self, exc, prepare_s, solve_s) -> SolveResult:
+        pr = self.problem
+        return SolveResult(False, "crashed", -1, np.full((pr.N, pr.model.nu), np.nan),
+                           np.full((pr.N + 1, pr.nx), np.nan), float("nan"), float("nan"),
+                           prepare_s, solve_s, f"{type(exc).__name__}: {exc}")
+
+    def _result(self, sol: NLPSolution, prepare_s: float, solve_s: float, status=None, success=None) -> SolveResult:
+        """The :class:`SolveResult` of a solution; a successful one becomes the next warm start."""
+        nlp = self.compiled.nlp
+        ok = sol.ok if success is None else success
+        if ok:
+            self._w, self._lam_g, self._lam_x = sol.w, sol.lam_g, sol.lam_x
+        X, U = sol.w[nlp.ix], sol.w[nlp.iu]
+        term = float(X[-1] @ self.P @ X[-1]) if (ok and self.problem.terminal) else float("nan")
+        return SolveResult(ok, sol.status if status is None else status, sol.iterations, U, X,
+                           sol.f if ok else float("nan"), term, prepare_s, solve_s, sol.message)
+
+    def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult:
+        t0 = time.perf_counter()
+        pval = self._parameters(x, psi)
         w0, lg, lx = self._start(x, psi, guess)
         t1 = time.perf_counter()
         try:
-            ok, status, w, lam_g, lam_x, fval, st = c.solve(w0, pval, lg, lx)
+            sol = self.compiled.solve(w0, pval, lg, lx)
         except Exception as exc:        # a crashed solve is reported, never used
-            t2 = time.perf_counter()
-            pr = self.problem
-            return SolveResult(False, "crashed", -1, np.full((pr.N, pr.model.nu), np.nan),
-                               np.full((pr.N + 1, pr.nx), np.nan), float("nan"), float("nan"),
-                               t1 - t0, t2 - t1, f"{type(exc).__name__}: {exc}")
-        t2 = time.perf_counter()
-        if ok:
-            self._w, self._lam_g, self._lam_x = w, lam_g, lam_x
-        X, U = w[c.ix], w[c.iu]
-        term = float(X[-1] @ self.P @ X[-1]) if (ok and self.problem.terminal) else float("nan")
-        return SolveResult(ok, status, int(st.get("iter_count", -1)), U, X, fval if ok else float("nan"), term,
-                           t1 - t0, t2 - t1, str(st.get("return_status", "")))
+            return self._crashed(exc, t1 - t0, time.perf_counter() - t1)
+        return self._result(sol, t1 - t0, time.perf_counter() - t1)
 
 
 class CasadiSolver:
     """Pyomo solver plugin (module doc).  Options: IPOPT option names, or ``fatrop.NAME`` for fatrop."""
 
     plugin = "ipopt"
+    compiled_class = CompiledNLP
     CACHE_SIZE = 2
 
     def __init__(self, **kwds):
@@ -308,12 +407,12 @@ class CasadiSolver:
     def version(self):
         return tuple(int(x) for x in _casadi().__version__.split(".")[:3]) if _CASADI else None
 
-    def compiled(self, model) -> _Compiled:
+    def compiled(self, model) -> CompiledNLP:
         """The conversion of ``model`` (cached: the last ``CACHE_SIZE`` models)."""
         key = id(model)
         c = self._cache.get(key)
         if c is None or c.model is not model:
-            c = _Compiled(model, self.plugin, dict(self.options))
+            c = self.compiled_class(model, self.plugin, dict(self.options))
             self._cache[key] = c
             while len(self._cache) > self.CACHE_SIZE:
                 self._cache.popitem(last=False)
@@ -322,13 +421,13 @@ class CasadiSolver:
 
     def solve(self, model, load_solutions: bool = True, tee: bool = False, **kwds):
         c = self.compiled(model)
-        w0, pval = c.model_values()
+        w0, pval = c.nlp.model_values()
         t0 = time.perf_counter()
         try:
-            ok, status, w, _, _, fval, st = c.solve(w0, pval)
-            message = str(st.get("return_status", ""))
+            sol = c.solve(w0, pval)
+            ok, status, w, fval, iters, message = sol.ok, sol.status, sol.w, sol.f, sol.iterations, sol.message
         except Exception as exc:
-            ok, status, w, fval, st, message = False, "crashed", w0, float("nan"), {}, f"{type(exc).__name__}: {exc}"
+            ok, status, w, fval, iters, message = False, "crashed", w0, float("nan"), -1, f"{type(exc).__name__}: {exc}"
         wall = time.perf_counter() - t0
         res = SolverResults()
         res.solver.name = f"casadi_{self.plugin}"
@@ -340,14 +439,14 @@ class CasadiSolver:
         res.solver.termination_condition = tc
         res.solver.status = SolverStatus.ok if ok else SolverStatus.warning
         res.problem.upper_bound = fval
-        res.solver.statistics.number_of_iterations = int(st.get("iter_count", -1))
+        res.solver.statistics.number_of_iterations = iters
         if ok:
             if load_solutions:
-                for v, val in zip(c.vars, w):
+                for v, val in zip(c.nlp.vars, w):
                     v.set_value(float(val), skip_validation=True)
             else:
                 sm, labeler, soln = SymbolMap(), NumericLabeler("x"), Solution()
-                soln.variable.update((sm.getSymbol(v, labeler), {"Value": float(val)}) for v, val in zip(c.vars, w))
+                soln.variable.update((sm.getSymbol(v, labeler), {"Value": float(val)}) for v, val in zip(c.nlp.vars, w))
                 model.solutions.add_symbol_map(sm)
                 res._smap_id = id(sm)
                 res.solution.insert(soln)

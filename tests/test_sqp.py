@@ -1,0 +1,275 @@
+"""The SQP paths (casadi_sqp converged, casadi_sqp_rti one real-time iteration per step): their
+closed loops against the reference paths, the RTI status under the success rule, forced failures,
+state constraints and yaw, and a prediction model with an extra state (nx-generic)."""
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from thrust_nmpc.certificates.ellipsoid import Ellipsoid
+from thrust_nmpc.errors import ParameterError, SolveError
+from thrust_nmpc.io import load_scenario, scenario_path
+from thrust_nmpc.model.dynamics import acceleration
+from thrust_nmpc.model.local_controller import u_loc
+from thrust_nmpc.nmpc import Controller, NMPCProblem, NMPCSolver, StateConstraints
+from thrust_nmpc.nmpc.backends.casadi_sqp import RtiBackend, kkt_violation, qp_options
+from thrust_nmpc.nmpc.prediction import TRANSLATIONAL_STATES, PredictionModel
+from thrust_nmpc.nmpc.result import RTI, STATUSES, SUCCESS, hpipm_status, succeeded
+from thrust_nmpc.simulation import RunOptions, Scenario, run_closed_loop
+
+
+@pytest.fixture(scope="module")
+def scen():
+    return {k: load_scenario(scenario_path(k))[0] for k in ["1", "3"]}
+
+
+@pytest.fixture(scope="module")
+def converged(scen):
+    """The converged SQP closed loops (equal to the reference within 1e-6: test_solve_paths)."""
+    return {k: run_closed_loop(scen[k].with_settings(solver="casadi_sqp"), options=RunOptions(steps=25))
+            for k in scen}
+
+
+def test_rti_status_counts_only_on_a_realtime_backend():
+    assert RTI in STATUSES and RTI not in SUCCESS
+    assert not succeeded(RTI) and succeeded(RTI, realtime=True)
+    assert succeeded("optimal") and not succeeded("max_iterations", realtime=True)
+    assert [hpipm_status(c) for c in (0, 1, 2, 3, 7, None)] == [
+        "optimal", "max_iterations", "numerical_error", "numerical_error", "error", "error"]
+
+
+@pytest.mark.parametrize("key,bound", [("1", 5e-3), ("3", 1e-3)])
+def test_rti_closed_loop(scen, converged, key, bound):
+    """RTI: every step after the first is one QP (status "rti") unless its plan's linearisation is
+    off by more than rti.max_defect (Scenario 1's first steps, where the roll switches between its
+    bounds: a converged solve then); inputs in U; the loop converges and stays within ``bound`` of
+    the converged loop (measured: 1.3e-3 and 4.5e-5 over 60 steps, results/benchmark.md)."""
+    r = run_closed_loop(scen[key].with_settings(solver="casadi_sqp_rti"), options=RunOptions(steps=25))
+    ref = converged[key]
+    assert r.completed, r.stopped
+    L = r.log.iloc[:-1]
+    assert L["status"].iloc[0] == "optimal"                     # the first step converges
+    assert set(L["status"]) <= {"rti", "optimal"} and (L["status"] == "rti").sum() >= 15
+    assert (L.loc[L["status"] == "rti", "iterations"] == 1).all()
+    assert scen[key].design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
+    dev = float(np.abs(r.states - ref.states).max())
+    assert 0 < dev < bound, dev
+    assert np.linalg.norm(r.states[-1, :3]) < 0.5 * np.linalg.norm(r.states[0, :3])   # converging
+
+
+def test_rti_preparation_and_feedback(scen):
+    """prepare() before the measurement moves the linearisation out of the step: the step that
+    follows only does the feedback (prepare_s ~ 0), and gives the same input as a step that
+    prepares itself."""
+    sc = scen["3"]
+    a = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp_rti", mode="persistent")
+    b = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp_rti", mode="persistent")
+    assert a.prepare() == 0.0                        # nothing to prepare before the first solve
+    ra, rb = a.solve(sc.x0), b.solve(sc.x0)
+    assert ra.status == rb.status == "optimal"
+    x = sc.x0 + 0.01
+    assert a.prepare() > 0
+    ra, rb = a.solve(x), b.solve(x)
+    assert ra.status == rb.status == "rti" and ra.success
+    assert ra.prepare_s < 0.5 * rb.prepare_s
+    np.testing.assert_allclose(ra.u, rb.u, atol=1e-12)
+    assert "HPIPM status 0" in ra.message and "NLP infeasibility" in ra.message
+    assert set(a.backend.timings) >= {"feedback: QP (HPIPM)", "feedback: QP set-up (Python)"}
+
+
+def test_rti_failed_qp_is_a_failure(scen):
+    """A QP that HPIPM does not solve fails the RTI step (HPIPM's status normalised), the
+    controller's failure policy acts, and the next step is a converged solve."""
+    import casadi as ca
+    sc = scen["3"]
+    ctrl = Controller(sc.design, sc.settings.replace(solver="casadi_sqp_rti", restarts=0, on_failure="shift"))
+    u0 = ctrl.make_step(sc.x0)
+    backend = ctrl.solver.backend
+    assert isinstance(backend, RtiBackend) and ctrl.last.status == "optimal"
+    nlp = backend.compiled.nlp
+    good = backend._qp
+    backend._qp = ca.conic("bad", "hpipm", {"h": good.sparsity_in("h"), "a": good.sparsity_in("a")},
+                           qp_options(nlp, {**backend.compiled.hpipm_opts, "iter_max": 1}))
+    u1 = ctrl.make_step(sc.x0)
+    assert ctrl.last.status == "max_iterations" and not ctrl.last.success
+    assert ctrl.last.action == "shift (solve failed)"
+    np.testing.assert_allclose(u1, ctrl.vehicle.saturate(ctrl.solver.backend._w[nlp.iu[1]]), atol=0)
+    backend._qp = good
+    ctrl.make_step(sc.x0)
+    assert ctrl.last.status == "optimal" and ctrl.last.iterations > 1   # converged after a failure
+    ctrl.make_step(sc.x0)
+    assert ctrl.last.status == "rti"
+    assert not np.allclose(u0, u1)
+
+
+@pytest.mark.parametrize("options,status,words", [
+    ({"sqp.max_iter": 1}, "max_iterations", "Maximum_Iterations_Exceeded"),
+    ({"hpipm.iter_max": 1, "sqp.max_iter": 10}, "max_iterations", "Maximum_Iterations_Exceeded"),
+    ({"tol_compl": 1e-30}, "numerical_error", "KKT check failed"),
+])
+def test_forced_sqp_failure(scen, options, status, words):
+    """A solve that does not reach the tolerance (iteration limit; QPs that HPIPM does not solve,
+    here by its iteration limit; a failed KKT check) is a failed solve: the failure policy acts
+    (here: raise)."""
+    sc = scen["1"]
+    s = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp", options, mode="persistent")
+    res = s.solve(sc.x0)
+    assert not res.success and res.status == status and words in res.message
+    assert "convexified Hessian" in res.message           # the exact Hessian's fallback was tried too
+    ctrl = Controller(sc.design, sc.settings.replace(solver="casadi_sqp", solver_options=options, restarts=0))
+    with pytest.raises(SolveError, match=status):
+        ctrl.make_step(sc.x0)
+    assert ctrl.last.action == "stop (solve failed)" and np.isnan(ctrl.last.u).all()
+
+
+def test_bad_options(scen):
+    with pytest.raises(ParameterError, match="not an option of the SQP paths"):
+        NMPCSolver(NMPCProblem(scen["3"].design), "casadi_sqp", {"tol": 1e-8}, mode="persistent")
+    with pytest.raises(ParameterError, match="hessian='newton' is not one of"):
+        NMPCSolver(NMPCProblem(scen["3"].design), "casadi_sqp", {"hessian": "newton"}, mode="persistent")
+
+
+def test_kkt_violation_measures_what_it_says(scen):
+    nlp = NMPCSolver(NMPCProblem(scen["3"].design), "casadi_sqp", mode="persistent").backend.compiled.nlp
+    w = np.zeros(len(nlp.vars))
+    w[nlp.iu[:, 0]] = 9.81
+    g = np.zeros(len(nlp.lbg))
+    lam_g, lam_x = np.zeros_like(g), np.zeros_like(w)
+    assert kkt_violation(nlp, w, g, lam_g, lam_x, 1e4) == (0.0, 0.0)
+    w[nlp.iu[2, 1]] = nlp.ubx[nlp.iu[2, 1]] + 0.5            # a bound violated by 0.5
+    lam_x[nlp.iu[3, 2]] = 1e-3                               # a multiplier on an inactive upper bound
+    pr, co = kkt_violation(nlp, w, g, lam_g, lam_x, 1e4)
+    assert pr == pytest.approx(0.5) and co == pytest.approx(1e-3 * nlp.ubx[nlp.iu[3, 2]])
+
+
+@pytest.mark.parametrize("solver", ["casadi_sqp", "casadi_sqp_rti"])
+def test_state_constraints_and_yaw(scen, solver):
+    """State constraints (21) as stage constraints of the QPs, with ψ ≠ 0: the converged SQP gives
+    the persistent cyipopt closed loop, RTI stays close to it; the constraints hold (RTI's to its
+    linearisation error: the true x(1) differs from the linearised prediction by ~1e-6)."""
+    d3 = scen["3"].design
+    X = StateConstraints.box([-np.inf, -0.01, -np.inf, -np.inf, -0.05, -np.inf], [np.inf] * 6)
+    sc = Scenario("box", d3, x0=scen["3"].x0, psi=0.6, steps=15, state_constraints=X)
+    ref = run_closed_loop(sc)
+    r = run_closed_loop(sc.with_settings(solver=solver))
+    tol = 1e-7 if solver == "casadi_sqp" else 1e-5
+    assert r.completed and (r.log["y"] >= -0.01 - tol).all() and (r.log["vy"] >= -0.05 - tol).all()
+    assert r.log["vy"].min() < -0.045                          # the constraint is active
+    np.testing.assert_allclose(r.states, ref.states, atol=1e-6 if solver == "casadi_sqp" else 2e-3)
+    assert r.backend == ("casadi-sqp" if solver == "casadi_sqp" else "casadi-sqp-rti")
+    nlp = Controller(d3, sc.settings.replace(solver=solver), state_constraints=X).solver.backend.compiled.nlp
+    assert nlp.stage_rows == [6] + [2] * 10                     # x(0) = x_k in stage 0, (21) in stages 1..N
+
+
+def test_nmpc_t_terminal_and_state_constraints_are_last_stage_rows(scen):
+    """NMPC-t with state constraints: the terminal constraint (7c) and x(N)'s state constraints
+    are the last stage's rows; the plan equals IPOPT's."""
+    d1 = scen["1"].design
+    H = np.array([[0.0, 1, 0, 0, 0, 0], [0, 0, 0, 0, -1, 0]])
+    X = StateConstraints(H, np.maximum(1.05 * d1.terminal_set.support(H), [0.2, 0.3]))
+    pr = NMPCProblem(d1, state_constraints=X)
+    a = NMPCSolver(pr, "casadi_sqp", mode="persistent")
+    b = NMPCSolver(pr, "casadi_ipopt", mode="persistent")
+    nlp = a.backend.compiled.nlp
+    assert nlp.stage_rows == [6, 2, 2, 2, 2, 3] and nlp.tags[-1] == ("terminal", 5, 0)
+    x = scen["1"].x0
+    ra, rb = a.solve(x), b.solve(x)
+    assert ra.success and rb.success
+    np.testing.assert_allclose(ra.u, rb.u, atol=1e-6)
+    assert ra.terminal_value <= d1.delta + 1e-9 and (ra.x[1:] @ H.T <= X.h + 1e-9).all()
+
+
+# ---------------------------------------------------------------------- nx-generic
+class LagModel(PredictionModel):
+    """The translational model (1) with a first-order lag of the thrust: a 7th state s, the
+    realised thrust's deviation from g, s⁺ = (1 − α) s + α (T − g); the acceleration uses g + s
+    (so the dynamics are nonlinear in the state too).  Local controller: u_loc (22) of the
+    translational part."""
+
+    name = "translational + thrust lag"
+    nx = 7
+    state_names = TRANSLATIONAL_STATES + ("s",)
+
+    def __init__(self, vehicle, gains, alpha=0.6):
+        self.vehicle, self.gains, self.alpha = vehicle, gains, alpha
+
+    def _next(self, x, u, psi, sin, cos):
+        veh, a = self.vehicle, self.alpha
+        acc = acceleration(veh.g + x[6], u[1], u[2], psi, veh.g, sin=sin, cos=cos)
+        dt = veh.dt
+        return ([x[j] + dt * x[3 + j] + 0.5 * dt**2 * acc[j] for j in range(3)]
+                + [x[3 + j] + dt * acc[j] for j in range(3)] + [(1 - a) * x[6] + a * (u[0] - veh.g)])
+
+    def step(self, x, u, psi):
+        x, u = np.asarray(x, float), np.asarray(u, float)
+        out = self._next(np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), psi, np.sin, np.cos)
+        return np.stack(np.broadcast_arrays(*out), axis=-1)
+
+    def local_input(self, x, psi):
+        return u_loc(np.asarray(x)[..., :6], self.gains, psi, self.vehicle)
+
+    def pyomo_dynamics(self, m):
+        import pyomo.environ as pyo
+        m.dynamics = pyo.Constraint(m.Iu, m.J, rule=lambda m_, i, j: m_.x[i + 1, j] == self._next(
+            [m_.x[i, q] for q in range(7)], [m_.u[i, l] for l in range(3)], m_.psi, pyo.sin, pyo.cos)[j])
+
+
+@dataclass(frozen=True, eq=False)
+class _Spec:
+    scheme: str
+    vehicle: object
+    Q: np.ndarray
+    R: np.ndarray
+    gains: object
+    N: int
+
+
+@dataclass(frozen=True, eq=False)
+class _Design:
+    """The part of a Design an NMPCProblem reads, for a 7-state model."""
+    spec: _Spec
+    P: np.ndarray
+    delta: float
+
+    @property
+    def terminal_set(self):
+        return Ellipsoid(self.P, self.delta)
+
+
+def _lag_problem(design, N):
+    s = design.spec
+    pad = lambda M, v: np.block([[M, np.zeros((6, 1))], [np.zeros((1, 6)), v * np.ones((1, 1))]])  # noqa: E731
+    d7 = _Design(_Spec(s.scheme, s.vehicle, pad(s.Q, 1.0), s.R, s.gains, N), pad(design.P, design.P[0, 0]),
+                 design.delta)
+    return NMPCProblem(d7, model=LagModel(s.vehicle, s.gains))
+
+
+@pytest.mark.parametrize("key,N,rti_bound", [("3", 8, 5e-3), ("1", 5, 5e-2)])
+def test_any_prediction_model(scen, key, N, rti_bound):
+    """A 7-state prediction model: HPIPM's stage dimensions come from the model, and the SQP
+    closed loop equals IPOPT's on the same problem; RTI stays close to it (measured: 3e-4 for the
+    u-NMPC design, 2.3e-2 for the NMPC-t design, whose roll switches between its bounds and whose
+    RTI steps often fall back to converged solves)."""
+    pr = _lag_problem(scen[key].design, N)
+    model = pr.model
+    solvers = {s: NMPCSolver(pr, s, mode="persistent") for s in ("casadi_ipopt", "casadi_sqp", "casadi_sqp_rti")}
+    nlp = solvers["casadi_sqp"].backend.compiled.nlp
+    assert (nlp.nx, nlp.nu, nlp.N) == (7, 3, N)
+    assert qp_options(nlp, {})["nx"] == [7] * (N + 1) and nlp.stage_rows[0] == 7
+    x0 = np.r_[scen[key].x0, 0.0]
+    xs = {s: x0.copy() for s in solvers}
+    traj = {s: [x0] for s in solvers}
+    statuses = []
+    for k in range(10):
+        for s, solver in solvers.items():
+            r = solver.solve(xs[s], 0.3)
+            assert r.success, (s, k, r.status, r.message)
+            if s == "casadi_sqp_rti":
+                statuses.append(r.status)
+            xs[s] = model.step(xs[s], model.vehicle.saturate(r.u[0]), 0.3)
+            traj[s].append(xs[s])
+    X = {s: np.array(t) for s, t in traj.items()}
+    np.testing.assert_allclose(X["casadi_sqp"], X["casadi_ipopt"], atol=1e-6)
+    assert np.abs(X["casadi_sqp_rti"] - X["casadi_sqp"]).max() < rti_bound
+    assert "rti" in statuses
+    assert np.abs(X["casadi_sqp"][:, 6]).max() > 0.005         # the lag state moves

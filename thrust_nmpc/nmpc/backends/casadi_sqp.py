@@ -1,0 +1,398 @@
+"""Structure-exploiting SQP: CasADi's ``sqpmethod`` with the HPIPM QP solver on the stage-wise
+NMPC problem, converged every step (``casadi_sqp``) or one real-time iteration per step
+(``casadi_sqp_rti``).
+
+Why: the NLPs (6)-(9) and (14)-(16) are small and almost quadratic — the dynamics (1) are linear in
+x and nonlinear only in the three inputs, the costs (8)-(9) quadratic — so a warm-started SQP
+converges in one or two iterations, each one QP that HPIPM solves by a Riccati recursion in
+O(N (nx + nu)³).
+
+**The QP's structure** is the problem's (:class:`~.casadi.CasadiNLP` with ``layout="ocp"``): the
+variables stage-wise [x(0), u(0), ..., x(N)], stage k's gap rows x(k+1) − F(x(k), u(k); ψ) followed
+by its own constraints — stage 0 the initial constraint x(0) = x_k, stages 1..N the state
+constraints (21), the last stage also the terminal constraint (7c) — given to HPIPM as ``N``,
+``nx``, ``nu``, ``ng`` from the prediction model (``problem.nx``, ``problem.model.nu``; any
+:class:`~thrust_nmpc.nmpc.prediction.PredictionModel`) and the constraint rows.  The measurement
+(x_k, ψ) is the NLP's parameter vector; CasADi's HPIPM interface bounds every variable, infinite
+bounds by :data:`~thrust_nmpc.nmpc.defaults.HPIPM_INF`.
+
+**Hessian** (option ``hessian``, :data:`~thrust_nmpc.nmpc.defaults.SQP_HESSIAN`):
+
+* ``"exact"`` (default): the Lagrangian's Hessian, not convexified — its state block is the
+  cost's (the dynamics are linear in x), its input blocks carry the dynamics' curvature and may be
+  indefinite while the QP's reduced Hessian (what HPIPM's Riccati recursion factorises) is
+  positive definite.  Convexifying it every iteration slows the steps where the first inputs
+  saturate (Scenario 1: 10-40 SQP iterations instead of 4-5, see ``docs/solvers.md``).  It is
+  regularised when needed: a solve that fails with it is solved once more with the
+  **convexified** Hessian (eigenvalues of each diagonal block clipped at 1e-7, CasADi's
+  ``eigen-clip``), and the message says so;
+* ``"convexified"``: always that regularised Hessian;
+* ``"gauss-newton"``: the Hessian without the dynamics' second derivatives (the cost's, plus the
+  terminal constraint's multiplier times 2P): positive definite by construction, converges
+  linearly (measured in the benchmark).
+
+**Convergence check, every step.**  sqpmethod's own test (primal infeasibility < ``sqp.tol_pr``,
+Lagrangian gradient < ``sqp.tol_du``, both with the last QP's multipliers) and then thrust_nmpc's:
+the returned point satisfies every bound and constraint to ``tol_pr`` and complementarity holds to
+``tol_compl`` (a multiplier on an inactive or infinite bound fails it).  Anything else — the
+iteration limit, a failed check — is a failed solve under the one rule of :mod:`..result`.
+CasADi 3.8's sqpmethod does not stop at a QP that HPIPM did not solve (it takes the step HPIPM
+returned), and it does not expose the QPs' statuses; a QP error cannot be made to stop it
+without CasADi dumping the QP to stderr.  So this path does not rely on the QPs: a solve counts
+only when its end point passes the test above — a verified KKT point, however it was reached —
+and QPs that HPIPM cannot solve end at the iteration limit (tested).
+
+**Warm start**: the previous solution and its multipliers shifted by the project's one shift
+(:func:`..warmstart.shift_plan`, :meth:`~.casadi.CasadiNLP.shift_duals`).
+
+**Real-time iteration** (``casadi_sqp_rti``, :class:`RtiBackend`): one SQP iteration per step,
+split in two phases (Diehl's RTI scheme):
+
+* *preparation* — :meth:`RtiBackend.prepare`, i.e. ``NMPCSolver.prepare()``, called after a step
+  while waiting for the next measurement: shift the last plan and multipliers, linearise the NLP
+  there (Hessian, gradient, constraint Jacobian and residuals, and their sensitivities to the
+  parameters (x_k, ψ)), set up the QP;
+* *feedback* — :meth:`RtiBackend.solve` when the measurement arrives: the initial-value embedding
+  enters the new (x_k, ψ) into the prepared QP through those sensitivities (exact for x_k, which
+  enters linearly; first order in ψ), HPIPM solves it, and the full step is the new plan.  When
+  ``prepare`` was not called, ``solve`` prepares first (its time is then ``prepare_s``).
+
+The first step (and the first after ``reset``, a failed step, or with a ``guess``) is a converged
+SQP solve.  An RTI step is not converged: it reports the status ``"rti"``, which counts as a
+success only for this backend (:func:`..result.succeeded` with ``realtime=True``), and only when
+HPIPM solved its QP (status 0); a QP that HPIPM did not solve fails the step (HPIPM's status
+normalised, :func:`..result.hpipm_status`), the controller's failure policy acts, and the next
+step is a converged solve.  When the RTI plan's NLP infeasibility (the dynamics defect its
+linearisation leaves, and any constraint violation) exceeds ``rti.max_defect``
+(:data:`~thrust_nmpc.nmpc.defaults.RTI_MAX_DEFECT`), the linearisation is not trusted: the step
+goes on with a converged SQP solve from the RTI plan and reports that solve's status (a slower
+step, never an unchecked one).  The message of every step gives HPIPM's status and iterations and
+the plan's NLP infeasibility.
+
+**Options** (``solver_options``): ``hessian``, ``tol_compl``, ``rti.max_defect``, sqpmethod's
+options as ``sqp.NAME`` (e.g. ``sqp.max_iter``, ``sqp.tol_du``) and HPIPM's as ``hpipm.NAME``
+(e.g. ``hpipm.mode``, ``hpipm.iter_max``, ``hpipm.res_g_max``, ``hpipm.inf``); defaults in
+:mod:`..defaults`.  ``SolverFactory("casadi_sqp")`` (registered by importing this module) solves a
+thrust_nmpc NMPC model with the converged SQP.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pyomo.opt import SolverFactory
+
+from ...errors import ParameterError
+from ..defaults import HPIPM, HPIPM_INF, RTI_MAX_DEFECT, SQP, SQP_COMPLEMENTARITY, SQP_HESSIAN
+from ..problem import NMPCProblem
+from ..result import SUCCESS, hpipm_status, status_from_name, succeeded
+from . import casadi as _cas
+from .casadi import CasadiNLP, CasadiSolver, CompiledBackend, CompiledNLP, NLPSolution, _casadi
+
+HESSIANS = ("exact", "convexified", "gauss-newton")
+#: CasADi's convexification of the regularised Hessian
+CONVEXIFY = {"convexify_strategy": "eigen-clip", "convexify_margin": 1e-7}
+
+
+def split_options(options: dict) -> tuple[dict, dict, dict]:
+    """(sqpmethod options, HPIPM options, thrust_nmpc's own) of a ``solver_options`` mapping,
+    each over its defaults (module doc)."""
+    sqp, hp = dict(SQP), dict(HPIPM)
+    own = {"hessian": SQP_HESSIAN, "tol_compl": SQP_COMPLEMENTARITY, "rti.max_defect": RTI_MAX_DEFECT}
+    for k, v in options.items():
+        if k.startswith("sqp."):
+            sqp[k[4:]] = v
+        elif k.startswith("hpipm."):
+            hp[k[6:]] = v
+        elif k in own:
+            own[k] = v
+        else:
+            raise ParameterError(f"solver_options key {k!r} is not an option of the SQP paths: use sqp.NAME "
+                                 "(sqpmethod), hpipm.NAME (HPIPM), hessian, tol_compl or rti.max_defect")
+    if own["hessian"] not in HESSIANS:
+        raise ParameterError(f"solver_options hessian={own['hessian']!r} is not one of {HESSIANS}")
+    for key in ("tol_compl", "rti.max_defect"):
+        if not isinstance(own[key], (int, float)) or not own[key] > 0:
+            raise ParameterError(f"solver_options {key}={own[key]!r} must be a number > 0")
+    return sqp, hp, own
+
+
+def qp_options(nlp: CasadiNLP, hpipm: dict) -> dict:
+    """CasADi ``conic("hpipm")`` options: the OCP structure of ``nlp`` (module doc) and HPIPM's."""
+    hp = dict(hpipm)
+    inf = float(hp.pop("inf", HPIPM_INF))
+    N, nx, nu = nlp.N, nlp.nx, nlp.nu
+    return {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": nlp.stage_rows, "inf": inf,
+            "hpipm": hp, "print_problem": False, "print_time": False, "error_on_fail": False}
+
+
+def lagrangian(nlp: CasadiNLP, hessian: str, lam_f, lam_g):
+    """The Lagrangian whose Hessian the QPs use: all rows, or for ``gauss-newton`` every row but
+    the dynamics (module doc)."""
+    ca = _casadi()
+    if hessian == "gauss-newton":
+        keep = np.array([t[0] != "dynamics" for t in nlp.tags])
+        rows = np.flatnonzero(keep).tolist()
+        return lam_f * nlp.f + (ca.dot(lam_g[rows], nlp.g[rows]) if rows else 0)
+    return lam_f * nlp.f + ca.dot(lam_g, nlp.g)
+
+
+def kkt_violation(nlp: CasadiNLP, w, g, lam_g, lam_x, inf: float) -> tuple[float, float]:
+    """(primal infeasibility, complementarity) of a primal-dual point: bounds and constraints
+    violated by at most the first; |λ_i| times the distance to the bound on its side (CasADi's
+    sign: λ > 0 upper) at most the second, an infinite bound counted at ``inf``."""
+    def parts(val, lb, ub, lam):
+        viol = float(max(0.0, np.max(lb - val, initial=0.0), np.max(val - ub, initial=0.0)))
+        lbf = np.where(np.isfinite(lb), lb, val - inf)
+        ubf = np.where(np.isfinite(ub), ub, val + inf)
+        dist = np.where(lam > 0, ubf - val, val - lbf)
+        dist = np.where(lb == ub, 0.0, np.maximum(dist, 0.0))
+        return viol, float(np.max(np.abs(lam) * dist, initial=0.0))
+    pg, cg = parts(g, nlp.lbg, nlp.ubg, lam_g)
+    px, cx = parts(w, nlp.lbx, nlp.ubx, lam_x)
+    return max(pg, px), max(cg, cx)
+
+
+class CompiledSQP(CompiledNLP):
+    """sqpmethod + HPIPM on a :class:`CasadiNLP` in the OCP layout (module doc)."""
+
+    layout = "ocp"
+
+    def make_solver(self, plugin: str, options: dict, warm: bool):
+        ca = _casadi()
+        nlp = self.nlp
+        if not nlp.staged:
+            raise ValueError("casadi_sqp needs a thrust_nmpc NMPC model (stage-wise x, u)")
+        sqp, hp, own = split_options(options)
+        self.sqp_opts, self.hpipm_opts, self.own = sqp, hp, own
+        self.tol_pr, self.tol_compl = float(sqp["tol_pr"]), float(own["tol_compl"])
+        self.inf = float(hp.get("inf", HPIPM_INF))
+        self.hessian = own["hessian"]
+        self._convexified = None
+        opts = self._sqp_options(self.hessian)
+        return ca.nlpsol("S", "sqpmethod", nlp.nlp_dict(), opts)
+
+    def _sqp_options(self, hessian: str) -> dict:
+        ca = _casadi()
+        nlp = self.nlp
+        opts = {**self.sqp_opts, "qpsol": "hpipm", "qpsol_options": qp_options(nlp, self.hpipm_opts),
+                "error_on_fail": False}
+        if hessian == "convexified":
+            opts.update(CONVEXIFY)
+        elif hessian == "gauss-newton":
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp.g.shape[0])
+            H = ca.hessian(lagrangian(nlp, hessian, lam_f, lam_g), nlp.w)[0]
+            opts["hess_lag"] = ca.Function("nlp_hess_l", [nlp.w, nlp.p, lam_f, lam_g], [H],
+                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        return opts
+
+    @property
+    def convexified(self):
+        """The SQP with the convexified Hessian (the exact Hessian's fallback), built on first use."""
+        if self._convexified is None:
+            self._convexified = _casadi().nlpsol("S_convexified", "sqpmethod", self.nlp.nlp_dict(),
+                                                 self._sqp_options("convexified"))
+        return self._convexified
+
+    def _run(self, solver, args) -> NLPSolution:
+        try:
+            r = solver(**args)
+        except RuntimeError as exc:          # e.g. a function evaluation that fails
+            return NLPSolution(False, "numerical_error", args["x0"], args.get("lam_g0"), args.get("lam_x0"),
+                               float("nan"), -1, "sqpmethod: " + str(exc).strip().splitlines()[-1], {})
+        st = solver.stats()
+        name = str(st.get("return_status", ""))
+        status = status_from_name(name, bool(st.get("success", False)))
+        w, lam_g, lam_x = (np.array(r[k]).ravel() for k in ("x", "lam_g", "lam_x"))
+        sol = NLPSolution(status in SUCCESS, status, w, lam_g, lam_x, float(r["f"]),
+                          int(st.get("iter_count", -1)), name, st)
+        if sol.ok:
+            pr, co = kkt_violation(self.nlp, w, np.array(r["g"]).ravel(), lam_g, lam_x, self.inf)
+            if pr > self.tol_pr or co > self.tol_compl:
+                sol = sol._replace(ok=False, status="numerical_error",
+                                   message=f"{name}, but the KKT check failed: primal infeasibility {pr:.2g} "
+                                           f"(tol {self.tol_pr:g}), complementarity {co:.2g} (tol {self.tol_compl:g})")
+        return sol
+
+    def solve(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
+        nlp = self.nlp
+        args = dict(x0=w0, p=pval, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        if lam_g0 is not None:
+            args["lam_g0"], args["lam_x0"] = lam_g0, lam_x0
+        sol = self._run(self.solver, args)
+        if sol.ok or self.hessian != "exact":
+            return sol
+        second = self._run(self.convexified, args)
+        return second._replace(iterations=max(sol.iterations, 0) + max(second.iterations, 0),
+                               message=f"exact-Hessian SQP failed ({sol.status}: {sol.message}); "
+                                       f"convexified Hessian: {second.message}")
+
+
+class SqpBackend(CompiledBackend):
+    """``casadi_sqp``: the converged SQP, registered for ``(mode="persistent", solver="casadi_sqp")``."""
+
+    name = "casadi-sqp"
+    compiled_class = CompiledSQP
+
+    def __init__(self, problem: NMPCProblem, solver: str = "casadi_sqp", options: dict | None = None):
+        super().__init__(problem, "casadi_sqp", dict(options or {}))
+
+
+class _Prepared:
+    """The QP of one RTI preparation (linearisation point, data and parameter sensitivities)."""
+
+    __slots__ = ("w", "lam_g", "lam_x", "pval", "H", "grad", "J", "Jp", "Hwp", "lba", "uba", "lbx", "ubx", "psi")
+
+
+class RtiBackend(SqpBackend):
+    """``casadi_sqp_rti``: one real-time SQP iteration per step (module doc), registered for
+    ``(mode="persistent", solver="casadi_sqp_rti")``."""
+
+    name = "casadi-sqp-rti"
+    realtime = True
+
+    def __init__(self, problem: NMPCProblem, solver: str = "casadi_sqp_rti", options: dict | None = None):
+        t0 = time.perf_counter()
+        super().__init__(problem, "casadi_sqp", options)
+        ca = _casadi()
+        c = self.compiled
+        nlp = c.nlp
+        self.max_defect = float(c.own["rti.max_defect"])
+        lam_g = ca.SX.sym("lam_g", nlp.g.shape[0])
+        L = lagrangian(nlp, c.hessian if c.hessian == "gauss-newton" else "exact", 1.0, lam_g)
+        H, gradL = ca.hessian(L, nlp.w)
+        outs = [H, ca.gradient(nlp.f, nlp.w), ca.jacobian(nlp.g, nlp.w), nlp.g,
+                ca.densify(ca.jacobian(nlp.g, nlp.p)), ca.densify(ca.jacobian(gradL, nlp.p))]
+        self._prep_fn = ca.Function("rti_prepare", [nlp.w, nlp.p, lam_g], outs)
+        self._fg = ca.Function("rti_fg", [nlp.w, nlp.p], [nlp.f, nlp.g])
+        self._qp = ca.conic("rti_qp", "hpipm", {"h": H.sparsity(), "a": outs[2].sparsity()},
+                            qp_options(nlp, c.hpipm_opts))
+        self._convexify = None
+        if c.hessian != "gauss-newton":
+            Hm = ca.MX.sym("H", H.sparsity())
+            self._convexify = ca.Function("rti_convexify", [Hm], [ca.convexify(Hm, {
+                "strategy": CONVEXIFY["convexify_strategy"], "margin": CONVEXIFY["convexify_margin"]})])
+        self._always_convex = c.hessian == "convexified"
+        self._free = np.flatnonzero(~np.isfinite(nlp.lbx) & ~np.isfinite(nlp.ubx))
+        self.timings: dict = {}
+        self.setup_s = time.perf_counter() - t0
+
+    def reset(self) -> None:
+        super().reset()
+        self._prep = None
+        self._converge_next = False
+        self._psi = 0.0
+
+    # ------------------------------------------------------------------ preparation
+    def prepare(self, psi: float | None = None) -> float:
+        """The preparation phase for the next measurement (module doc): shift, linearise, set up
+        the QP at the yaw ``psi`` (default: the last measured one).  Returns its wall time; does
+        nothing (0.0) before the first converged solve."""
+        t0 = time.perf_counter()
+        if self._w is None or self._converge_next:
+            self._prep = None
+            return 0.0
+        psi = self._psi if psi is None else float(psi)
+        nlp = self.compiled.nlp
+        w, lam_g, lam_x = self._shifted(psi)
+        t1 = time.perf_counter()
+        pval = self._parameters(w[nlp.ix[0]], psi).copy()   # x(0) at the prediction: initial rows vanish
+        H, grad, J, g, Jp, Hwp = self._prep_fn(w, pval, lam_g)
+        if self._always_convex:
+            H = self._convexify(H)
+        P = _Prepared()
+        P.w, P.lam_g, P.lam_x, P.pval, P.psi = w, lam_g, lam_x, pval, psi
+        P.H, P.J = H, J
+        g = np.asarray(g).ravel()
+        P.grad, P.Jp, P.Hwp = np.asarray(grad).ravel(), np.asarray(Jp), np.asarray(Hwp)
+        P.lba, P.uba = nlp.lbg - g, nlp.ubg - g
+        P.lbx, P.ubx = nlp.lbx - w, nlp.ubx - w
+        self._prep = P
+        t2 = time.perf_counter()
+        self.timings = {"prepare: shift (Python)": t1 - t0, "prepare: linearisation (CasADi)": t2 - t1}
+        return t2 - t0
+
+    # ------------------------------------------------------------------ feedback
+    def solve(self, x: np.ndarray, psi: float, guess=None):
+        if guess is not None or self._w is None or self._converge_next:
+            res = super().solve(x, psi, guess)        # a converged SQP solve (module doc)
+            self._converge_next, self._psi, self._prep = not res.success, psi, None
+            return res
+        t0 = time.perf_counter()
+        prepare_s = self.prepare(psi) if self._prep is None else 0.0
+        timings = dict(self.timings) if prepare_s else {}
+        P = self._prep
+        self._prep, self._psi = None, psi
+        t1 = time.perf_counter()
+        pval = self._parameters(x, psi)
+        dp = pval - P.pval
+        corr = P.Jp @ dp
+        args = dict(h=P.H, g=P.grad + P.Hwp @ dp, a=P.J, lba=P.lba - corr, uba=P.uba - corr, lbx=P.lbx, ubx=P.ubx)
+        t2 = time.perf_counter()
+        try:
+            r, st, note = self._solve_qp(args)
+            t3 = time.perf_counter()
+            dw = np.array(r["x"]).ravel()
+            w = P.w + dw
+            f, g = self._fg(w, pval)
+        except Exception as exc:        # a crashed solve is reported, never used
+            self._converge_next = True
+            return self._crashed(exc, prepare_s + t1 - t0, time.perf_counter() - t1)
+        f, g = float(f), np.asarray(g).ravel()
+        nlp = self.compiled.nlp
+        viol = np.maximum(0.0, np.maximum(nlp.lbg - g, g - nlp.ubg))
+        defect = float(np.max(viol, initial=0.0))
+        qp_ok = bool(st.get("success", False))
+        iters = int(st.get("iter_count", -1))
+        message = f"RTI: HPIPM status {st.get('return_status')} after {iters} iterations{note}; NLP infeasibility {defect:.2g}"
+        lam_g, lam_x = np.array(r["lam_a"]).ravel(), np.array(r["lam_x"]).ravel()
+        if not qp_ok:
+            status = hpipm_status(st.get("return_status"))
+        elif self._free.size and np.max(np.abs(dw[self._free])) >= 0.5 * self.compiled.inf:
+            status, message = "numerical_error", message + "; the step reached HPIPM's stand-in for an infinite bound"
+        else:
+            status = "rti"
+        sol = NLPSolution(False, status, w, lam_g, lam_x, f, 1, message, st)
+        if status == "rti" and defect > self.max_defect:       # the linearisation is off: converge
+            conv = self.compiled.solve(w, pval.copy(), lam_g, lam_x)
+            sol = conv._replace(iterations=1 + max(conv.iterations, 0),
+                                message=message + f" > rti.max_defect = {self.max_defect:g}: converged SQP from "
+                                        f"the RTI plan: {conv.message}")
+            ok = conv.ok
+        else:
+            ok = succeeded(status, realtime=True)
+        sol = sol._replace(ok=ok)
+        self._converge_next = not ok
+        t4 = time.perf_counter()
+        timings.update({"feedback: QP set-up (Python)": t2 - t1, "feedback: QP (HPIPM)": float(st.get("t_wall_solver", 0.0)),
+                        "feedback: QP call overhead (CasADi interface)": t3 - t2 - float(st.get("t_wall_solver", 0.0)),
+                        "feedback: plan check and result": t4 - t3})
+        self.timings = timings
+        return self._result(sol, prepare_s + t1 - t0, t4 - t1, success=ok)
+
+    def _solve_qp(self, args):
+        """HPIPM on the prepared QP; with the exact Hessian, a QP that HPIPM does not solve is
+        solved once more with the convexified Hessian."""
+        r = self._qp(**args)
+        st = self._qp.stats()
+        if st.get("success", False) or self._convexify is None or self._always_convex:
+            return r, st, ""
+        first = st.get("return_status")
+        args = dict(args, h=self._convexify(args["h"]))
+        r = self._qp(**args)
+        return r, self._qp.stats(), f" (with the convexified Hessian; exact: HPIPM status {first})"
+
+
+@SolverFactory.register("casadi_sqp", doc="CasADi sqpmethod with HPIPM on the NMPC model compiled once to CasADi")
+class CasadiSqp(CasadiSolver):
+    """``SolverFactory("casadi_sqp")``: the converged SQP (options as for the backend)."""
+
+    plugin = "sqp"
+    compiled_class = CompiledSQP
+
+    def available(self, exception_flag: bool = False) -> bool:
+        if not _cas._CASADI:
+            return super().available(exception_flag)
+        ca = _casadi()
+        return ca.has_nlpsol("sqpmethod") and ca.has_conic("hpipm")
