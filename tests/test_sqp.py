@@ -12,6 +12,7 @@ from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.model.dynamics import acceleration
 from thrust_nmpc.model.local_controller import u_loc
 from thrust_nmpc.nmpc import Controller, NMPCProblem, NMPCSolver, StateConstraints
+from thrust_nmpc.nmpc.backends.casadi import FastCall
 from thrust_nmpc.nmpc.backends.casadi_sqp import RtiBackend, kkt_violation, qp_options
 from thrust_nmpc.nmpc.prediction import TRANSLATIONAL_STATES, PredictionModel
 from thrust_nmpc.nmpc.result import RTI, STATUSES, SUCCESS, hpipm_status, succeeded
@@ -88,8 +89,11 @@ def test_rti_failed_qp_is_a_failure(scen):
     assert isinstance(backend, RtiBackend) and ctrl.last.status == "optimal"
     nlp = backend.compiled.nlp
     good = backend._qp
-    backend._qp = ca.conic("bad", "hpipm", {"h": good.sparsity_in("h"), "a": good.sparsity_in("a")},
-                           qp_options(nlp, {**backend.compiled.hpipm_opts, "iter_max": 1}))
+    lin = backend._lin.f                                  # the linearisation: H and J are its outputs 0, 2
+    bad = FastCall(ca.conic("bad", "hpipm", {"h": lin.sparsity_out(0), "a": lin.sparsity_out(2)},
+                            qp_options(nlp, {**backend.compiled.hpipm_opts, "iter_max": 1})))
+    bad.bind_arg(2, good.arg[2])
+    backend._qp = bad
     u1 = ctrl.make_step(sc.x0)
     assert ctrl.last.status == "max_iterations" and not ctrl.last.success
     assert ctrl.last.action == "shift (solve failed)"

@@ -266,19 +266,65 @@ class CasadiNLP:
 NLPSolution = namedtuple("NLPSolution", "ok status w lam_g lam_x f iterations message stats")
 
 
+class FastCall:
+    """A CasADi Function evaluated through its buffer (``Function.buffer``): numpy arrays are bound
+    once to its inputs and outputs (nonzeros, CasADi's column-major order), and a call converts
+    nothing.  Converting numpy arrays to CasADi matrices and back costs tens of microseconds per
+    argument, more than a warm-started SQP step's own arithmetic.
+
+    ``arg[i]``, ``res[i]`` are the bound arrays (write inputs in place: ``fc.arg[0][:] = x``);
+    :meth:`bind_arg` shares another array (e.g. an output of another FastCall) as input i.  Before
+    each evaluation the outputs are zeroed and bound again: CasADi's HPIPM interface (3.8) adds
+    parts of its solution into the output buffers instead of writing them, and leaves the buffer's
+    output pointers unusable after a call (a second evaluation would write nothing)."""
+
+    def __init__(self, f):
+        self.f = f
+        self.buf, self._eval = f.buffer()
+        self.arg = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self.arg):
+            self.buf.set_arg(i, memoryview(a))
+        self._views = [memoryview(r) for r in self.res]
+        for i, v in enumerate(self._views):
+            self.buf.set_res(i, v)
+
+    def bind_arg(self, i: int, array: np.ndarray) -> None:
+        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != self.f.nnz_in(i):
+            raise ValueError(f"input {i} of {self.f.name()} needs {self.f.nnz_in(i)} contiguous float64 values")
+        self.arg[i] = array
+        self.buf.set_arg(i, memoryview(array))
+
+    def __call__(self) -> int:
+        """Evaluate; returns the function's return code (0: evaluated)."""
+        buf = self.buf
+        for i, r in enumerate(self.res):
+            r.fill(0.0)
+            buf.set_res(i, self._views[i])
+        self._eval()
+        return self.buf.ret()
+
+    def stats(self) -> dict:
+        return self.buf.stats()
+
+
 class CompiledNLP:
-    """A :class:`CasadiNLP` and the CasADi solver of one plugin (``ipopt``, ``fatrop``); subclasses
-    (:mod:`.casadi_sqp`) change ``layout`` and :meth:`make_solver`."""
+    """A :class:`CasadiNLP` and the CasADi solver of one plugin (``ipopt``, ``fatrop``), called
+    through a :class:`FastCall`; subclasses (:mod:`.casadi_sqp`) change ``layout`` and
+    :meth:`make_solver`."""
 
     layout = "fatrop"
 
     def __init__(self, model, plugin: str, options: dict, warm: bool = False):
         t0 = time.perf_counter()
-        self.nlp = CasadiNLP(model, self.layout)
-        if plugin == "fatrop" and not self.nlp.staged:
+        self.nlp = nlp = CasadiNLP(model, self.layout)
+        if plugin == "fatrop" and not nlp.staged:
             raise ValueError("casadi_fatrop needs a thrust_nmpc NMPC model (stage-wise x, u)")
         self.model, self.plugin = model, plugin
         self.solver = self.make_solver(plugin, dict(options), warm)
+        self.call = FastCall(self.solver)
+        a = self.call.arg                 # nlpsol inputs: x0 p lbx ubx lbg ubg lam_x0 lam_g0
+        a[2][:], a[3][:], a[4][:], a[5][:] = nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg
         self.compile_s = time.perf_counter() - t0
 
     def make_solver(self, plugin: str, options: dict, warm: bool):
@@ -288,19 +334,27 @@ class CompiledNLP:
             opts.update({"structure_detection": "auto", "equality": nlp.eq, "debug": False})
         return ca.nlpsol("S", plugin, nlp.nlp_dict(), opts)
 
+    def run(self, call: FastCall, w0, pval, lam_g0=None, lam_x0=None):
+        """Evaluate an nlpsol's FastCall from (w0, pval, multipliers); returns (stats, w, f, g,
+        lam_x, lam_g), the arrays copied out of the buffers."""
+        a = call.arg
+        a[0][:], a[1][:] = w0, pval
+        if lam_g0 is None:
+            a[6].fill(0.0)
+            a[7].fill(0.0)
+        else:
+            a[6][:], a[7][:] = lam_x0, lam_g0
+        call()
+        r = call.res                       # nlpsol outputs: x f g lam_x lam_g lam_p
+        return call.stats(), r[0].copy(), float(r[1][0]), r[2].copy(), r[3].copy(), r[4].copy()
+
     def solve(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
         """One solve from the start ``w0`` (and multipliers) with parameters ``pval`` (ordered as
         ``nlp.param_objs``)."""
-        nlp = self.nlp
-        args = dict(x0=w0, p=pval, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-        if lam_g0 is not None:
-            args["lam_g0"], args["lam_x0"] = lam_g0, lam_x0
-        r = self.solver(**args)
-        st = self.solver.stats()
+        st, w, f, _, lam_x, lam_g = self.run(self.call, w0, pval, lam_g0, lam_x0)
         name = str(st.get("return_status", ""))
         status = status_from_name(name, bool(st.get("success", False)))
-        return NLPSolution(status in SUCCESS, status, np.array(r["x"]).ravel(), np.array(r["lam_g"]).ravel(),
-                        np.array(r["lam_x"]).ravel(), float(r["f"]), int(st.get("iter_count", -1)), name, st)
+        return NLPSolution(status in SUCCESS, status, w, lam_g, lam_x, f, int(st.get("iter_count", -1)), name, st)
 
 
 class CompiledBackend:

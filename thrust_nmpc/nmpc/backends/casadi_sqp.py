@@ -88,7 +88,7 @@ from ..defaults import HPIPM, HPIPM_INF, RTI_MAX_DEFECT, SQP, SQP_COMPLEMENTARIT
 from ..problem import NMPCProblem
 from ..result import SUCCESS, hpipm_status, status_from_name, succeeded
 from . import casadi as _cas
-from .casadi import CasadiNLP, CasadiSolver, CompiledBackend, CompiledNLP, NLPSolution, _casadi
+from .casadi import CasadiNLP, CasadiSolver, CompiledBackend, CompiledNLP, FastCall, NLPSolution, _casadi
 
 HESSIANS = ("exact", "convexified", "gauss-newton")
 #: CasADi's convexification of the regularised Hessian
@@ -188,27 +188,27 @@ class CompiledSQP(CompiledNLP):
         return opts
 
     @property
-    def convexified(self):
+    def convexified(self) -> FastCall:
         """The SQP with the convexified Hessian (the exact Hessian's fallback), built on first use."""
         if self._convexified is None:
-            self._convexified = _casadi().nlpsol("S_convexified", "sqpmethod", self.nlp.nlp_dict(),
-                                                 self._sqp_options("convexified"))
+            ca = _casadi()
+            S = ca.nlpsol("S_convexified", "sqpmethod", self.nlp.nlp_dict(), self._sqp_options("convexified"))
+            self._convexified = FastCall(S)
+            a, nlp = self._convexified.arg, self.nlp
+            a[2][:], a[3][:], a[4][:], a[5][:] = nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg
         return self._convexified
 
-    def _run(self, solver, args) -> NLPSolution:
+    def _run(self, call: FastCall, w0, pval, lam_g0, lam_x0) -> NLPSolution:
         try:
-            r = solver(**args)
+            st, w, f, g, lam_x, lam_g = self.run(call, w0, pval, lam_g0, lam_x0)
         except RuntimeError as exc:          # e.g. a function evaluation that fails
-            return NLPSolution(False, "numerical_error", args["x0"], args.get("lam_g0"), args.get("lam_x0"),
-                               float("nan"), -1, "sqpmethod: " + str(exc).strip().splitlines()[-1], {})
-        st = solver.stats()
+            return NLPSolution(False, "numerical_error", w0, lam_g0, lam_x0, float("nan"), -1,
+                               "sqpmethod: " + str(exc).strip().splitlines()[-1], {})
         name = str(st.get("return_status", ""))
         status = status_from_name(name, bool(st.get("success", False)))
-        w, lam_g, lam_x = (np.array(r[k]).ravel() for k in ("x", "lam_g", "lam_x"))
-        sol = NLPSolution(status in SUCCESS, status, w, lam_g, lam_x, float(r["f"]),
-                          int(st.get("iter_count", -1)), name, st)
+        sol = NLPSolution(status in SUCCESS, status, w, lam_g, lam_x, f, int(st.get("iter_count", -1)), name, st)
         if sol.ok:
-            pr, co = kkt_violation(self.nlp, w, np.array(r["g"]).ravel(), lam_g, lam_x, self.inf)
+            pr, co = kkt_violation(self.nlp, w, g, lam_g, lam_x, self.inf)
             if pr > self.tol_pr or co > self.tol_compl:
                 sol = sol._replace(ok=False, status="numerical_error",
                                    message=f"{name}, but the KKT check failed: primal infeasibility {pr:.2g} "
@@ -216,14 +216,10 @@ class CompiledSQP(CompiledNLP):
         return sol
 
     def solve(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
-        nlp = self.nlp
-        args = dict(x0=w0, p=pval, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-        if lam_g0 is not None:
-            args["lam_g0"], args["lam_x0"] = lam_g0, lam_x0
-        sol = self._run(self.solver, args)
+        sol = self._run(self.call, w0, pval, lam_g0, lam_x0)
         if sol.ok or self.hessian != "exact":
             return sol
-        second = self._run(self.convexified, args)
+        second = self._run(self.convexified, w0, pval, lam_g0, lam_x0)
         return second._replace(iterations=max(sol.iterations, 0) + max(second.iterations, 0),
                                message=f"exact-Hessian SQP failed ({sol.status}: {sol.message}); "
                                        f"convexified Hessian: {second.message}")
@@ -239,15 +235,12 @@ class SqpBackend(CompiledBackend):
         super().__init__(problem, "casadi_sqp", dict(options or {}))
 
 
-class _Prepared:
-    """The QP of one RTI preparation (linearisation point, data and parameter sensitivities)."""
-
-    __slots__ = ("w", "lam_g", "lam_x", "pval", "H", "grad", "J", "Jp", "Hwp", "lba", "uba", "lbx", "ubx", "psi")
-
-
 class RtiBackend(SqpBackend):
     """``casadi_sqp_rti``: one real-time SQP iteration per step (module doc), registered for
-    ``(mode="persistent", solver="casadi_sqp_rti")``."""
+    ``(mode="persistent", solver="casadi_sqp_rti")``.  The linearisation, the QP and the plan
+    check are CasADi functions called through :class:`~.casadi.FastCall` buffers that share their
+    arrays (the linearisation's Jacobian is the QP's constraint matrix), so a step moves no data
+    between Python and CasADi but the measurement and the plan."""
 
     name = "casadi-sqp-rti"
     realtime = True
@@ -259,20 +252,29 @@ class RtiBackend(SqpBackend):
         c = self.compiled
         nlp = c.nlp
         self.max_defect = float(c.own["rti.max_defect"])
-        lam_g = ca.SX.sym("lam_g", nlp.g.shape[0])
+        nw, ng, npar = nlp.w.shape[0], nlp.g.shape[0], nlp.p.shape[0]
+        lam_g = ca.SX.sym("lam_g", ng)
         L = lagrangian(nlp, c.hessian if c.hessian == "gauss-newton" else "exact", 1.0, lam_g)
         H, gradL = ca.hessian(L, nlp.w)
-        outs = [H, ca.gradient(nlp.f, nlp.w), ca.jacobian(nlp.g, nlp.w), nlp.g,
-                ca.densify(ca.jacobian(nlp.g, nlp.p)), ca.densify(ca.jacobian(gradL, nlp.p))]
-        self._prep_fn = ca.Function("rti_prepare", [nlp.w, nlp.p, lam_g], outs)
-        self._fg = ca.Function("rti_fg", [nlp.w, nlp.p], [nlp.f, nlp.g])
-        self._qp = ca.conic("rti_qp", "hpipm", {"h": H.sparsity(), "a": outs[2].sparsity()},
-                            qp_options(nlp, c.hpipm_opts))
+        H = ca.project(H, H.sparsity() + ca.Sparsity.diag(nw))   # with its diagonal, as convexify's
+        J = ca.jacobian(nlp.g, nlp.w)
+        # linearisation: H, ∇f, J, g and the sensitivities ∂g/∂p, ∂(∇_w L)/∂p (dense, column-major)
+        self._lin = FastCall(ca.Function("rti_prepare", [nlp.w, nlp.p, lam_g], [
+            H, ca.gradient(nlp.f, nlp.w), J, nlp.g, ca.densify(ca.jacobian(nlp.g, nlp.p)),
+            ca.densify(ca.jacobian(gradL, nlp.p))]))
+        self._Jp = self._lin.res[4].reshape(npar, ng).T
+        self._Hwp = self._lin.res[5].reshape(npar, nw).T
+        self._fg = FastCall(ca.Function("rti_fg", [nlp.w, nlp.p], [nlp.f, nlp.g]))
+        self._qp = FastCall(ca.conic("rti_qp", "hpipm", {"h": H.sparsity(), "a": J.sparsity()},
+                                     qp_options(nlp, c.hpipm_opts)))
+        self._qp.bind_arg(2, self._lin.res[2])          # the QP's constraint matrix is J
+        self._qp_wall = 0.0
         self._convexify = None
         if c.hessian != "gauss-newton":
             Hm = ca.MX.sym("H", H.sparsity())
-            self._convexify = ca.Function("rti_convexify", [Hm], [ca.convexify(Hm, {
-                "strategy": CONVEXIFY["convexify_strategy"], "margin": CONVEXIFY["convexify_margin"]})])
+            self._convexify = FastCall(ca.Function("rti_convexify", [Hm], [ca.convexify(Hm, {
+                "strategy": CONVEXIFY["convexify_strategy"], "margin": CONVEXIFY["convexify_margin"]})]))
+            self._convexify.bind_arg(0, self._lin.res[0])
         self._always_convex = c.hessian == "convexified"
         self._free = np.flatnonzero(~np.isfinite(nlp.lbx) & ~np.isfinite(nlp.ubx))
         self.timings: dict = {}
@@ -280,7 +282,7 @@ class RtiBackend(SqpBackend):
 
     def reset(self) -> None:
         super().reset()
-        self._prep = None
+        self._prepared = False
         self._converge_next = False
         self._psi = 0.0
 
@@ -291,24 +293,26 @@ class RtiBackend(SqpBackend):
         nothing (0.0) before the first converged solve."""
         t0 = time.perf_counter()
         if self._w is None or self._converge_next:
-            self._prep = None
+            self._prepared = False
             return 0.0
         psi = self._psi if psi is None else float(psi)
         nlp = self.compiled.nlp
-        w, lam_g, lam_x = self._shifted(psi)
+        w, lam_g, _ = self._shifted(psi)
         t1 = time.perf_counter()
         pval = self._parameters(w[nlp.ix[0]], psi).copy()   # x(0) at the prediction: initial rows vanish
-        H, grad, J, g, Jp, Hwp = self._prep_fn(w, pval, lam_g)
+        lin, qa = self._lin, self._qp.arg
+        lin.arg[0][:], lin.arg[1][:], lin.arg[2][:] = w, pval, lam_g
+        lin()
         if self._always_convex:
-            H = self._convexify(H)
-        P = _Prepared()
-        P.w, P.lam_g, P.lam_x, P.pval, P.psi = w, lam_g, lam_x, pval, psi
-        P.H, P.J = H, J
-        g = np.asarray(g).ravel()
-        P.grad, P.Jp, P.Hwp = np.asarray(grad).ravel(), np.asarray(Jp), np.asarray(Hwp)
-        P.lba, P.uba = nlp.lbg - g, nlp.ubg - g
-        P.lbx, P.ubx = nlp.lbx - w, nlp.ubx - w
-        self._prep = P
+            self._convexify()
+            qa[0][:] = self._convexify.res[0]
+        else:
+            qa[0][:] = lin.res[0]
+        g = lin.res[3]
+        self._lba0, self._uba0 = nlp.lbg - g, nlp.ubg - g
+        np.subtract(nlp.lbx, w, out=qa[5])
+        np.subtract(nlp.ubx, w, out=qa[6])
+        self._w_lin, self._p_lin, self._prepared = w, pval, True
         t2 = time.perf_counter()
         self.timings = {"prepare: shift (Python)": t1 - t0, "prepare: linearisation (CasADi)": t2 - t1}
         return t2 - t0
@@ -317,37 +321,40 @@ class RtiBackend(SqpBackend):
     def solve(self, x: np.ndarray, psi: float, guess=None):
         if guess is not None or self._w is None or self._converge_next:
             res = super().solve(x, psi, guess)        # a converged SQP solve (module doc)
-            self._converge_next, self._psi, self._prep = not res.success, psi, None
+            self._converge_next, self._psi, self._prepared = not res.success, psi, False
             return res
         t0 = time.perf_counter()
-        prepare_s = self.prepare(psi) if self._prep is None else 0.0
+        prepare_s = self.prepare(psi) if not self._prepared else 0.0
         timings = dict(self.timings) if prepare_s else {}
-        P = self._prep
-        self._prep, self._psi = None, psi
+        self._prepared, self._psi = False, psi
         t1 = time.perf_counter()
         pval = self._parameters(x, psi)
-        dp = pval - P.pval
-        corr = P.Jp @ dp
-        args = dict(h=P.H, g=P.grad + P.Hwp @ dp, a=P.J, lba=P.lba - corr, uba=P.uba - corr, lbx=P.lbx, ubx=P.ubx)
+        dp = pval - self._p_lin                  # the initial-value embedding (module doc)
+        corr = self._Jp @ dp
+        qa = self._qp.arg
+        np.subtract(self._lba0, corr, out=qa[3])
+        np.subtract(self._uba0, corr, out=qa[4])
+        np.add(self._lin.res[1], self._Hwp @ dp, out=qa[1])
         t2 = time.perf_counter()
         try:
-            r, st, note = self._solve_qp(args)
+            st, note = self._solve_qp()
             t3 = time.perf_counter()
-            dw = np.array(r["x"]).ravel()
-            w = P.w + dw
-            f, g = self._fg(w, pval)
+            qr = self._qp.res                    # x cost lam_a lam_x
+            dw = qr[0]
+            w = self._w_lin + dw
+            fg = self._fg
+            fg.arg[0][:], fg.arg[1][:] = w, pval
+            fg()
         except Exception as exc:        # a crashed solve is reported, never used
             self._converge_next = True
             return self._crashed(exc, prepare_s + t1 - t0, time.perf_counter() - t1)
-        f, g = float(f), np.asarray(g).ravel()
+        f, g = float(fg.res[0][0]), fg.res[1]
         nlp = self.compiled.nlp
-        viol = np.maximum(0.0, np.maximum(nlp.lbg - g, g - nlp.ubg))
-        defect = float(np.max(viol, initial=0.0))
-        qp_ok = bool(st.get("success", False))
+        defect = float(max(0.0, np.max(nlp.lbg - g), np.max(g - nlp.ubg)))
         iters = int(st.get("iter_count", -1))
         message = f"RTI: HPIPM status {st.get('return_status')} after {iters} iterations{note}; NLP infeasibility {defect:.2g}"
-        lam_g, lam_x = np.array(r["lam_a"]).ravel(), np.array(r["lam_x"]).ravel()
-        if not qp_ok:
+        lam_g, lam_x = qr[2].copy(), qr[3].copy()
+        if not st.get("success", False):
             status = hpipm_status(st.get("return_status"))
         elif self._free.size and np.max(np.abs(dw[self._free])) >= 0.5 * self.compiled.inf:
             status, message = "numerical_error", message + "; the step reached HPIPM's stand-in for an infinite bound"
@@ -355,7 +362,7 @@ class RtiBackend(SqpBackend):
             status = "rti"
         sol = NLPSolution(False, status, w, lam_g, lam_x, f, 1, message, st)
         if status == "rti" and defect > self.max_defect:       # the linearisation is off: converge
-            conv = self.compiled.solve(w, pval.copy(), lam_g, lam_x)
+            conv = self.compiled.solve(w, pval, lam_g, lam_x)
             sol = conv._replace(iterations=1 + max(conv.iterations, 0),
                                 message=message + f" > rti.max_defect = {self.max_defect:g}: converged SQP from "
                                         f"the RTI plan: {conv.message}")
@@ -365,23 +372,32 @@ class RtiBackend(SqpBackend):
         sol = sol._replace(ok=ok)
         self._converge_next = not ok
         t4 = time.perf_counter()
-        timings.update({"feedback: QP set-up (Python)": t2 - t1, "feedback: QP (HPIPM)": float(st.get("t_wall_solver", 0.0)),
-                        "feedback: QP call overhead (CasADi interface)": t3 - t2 - float(st.get("t_wall_solver", 0.0)),
+        hp = float(st.get("t_wall_solver", 0.0))
+        timings.update({"feedback: QP set-up (Python)": t2 - t1, "feedback: QP (HPIPM)": hp,
+                        "feedback: QP call overhead (CasADi interface)": t3 - t2 - hp,
                         "feedback: plan check and result": t4 - t3})
         self.timings = timings
         return self._result(sol, prepare_s + t1 - t0, t4 - t1, success=ok)
 
-    def _solve_qp(self, args):
+    def _qp_stats(self) -> dict:
+        """The QP's statistics, its wall time per call (CasADi accumulates it over buffer calls)."""
+        st = self._qp.stats()
+        total = float(st.get("t_wall_solver", 0.0))
+        st["t_wall_solver"], self._qp_wall = total - self._qp_wall, total
+        return st
+
+    def _solve_qp(self):
         """HPIPM on the prepared QP; with the exact Hessian, a QP that HPIPM does not solve is
         solved once more with the convexified Hessian."""
-        r = self._qp(**args)
-        st = self._qp.stats()
+        self._qp()
+        st = self._qp_stats()
         if st.get("success", False) or self._convexify is None or self._always_convex:
-            return r, st, ""
+            return st, ""
         first = st.get("return_status")
-        args = dict(args, h=self._convexify(args["h"]))
-        r = self._qp(**args)
-        return r, self._qp.stats(), f" (with the convexified Hessian; exact: HPIPM status {first})"
+        self._convexify()
+        self._qp.arg[0][:] = self._convexify.res[0]
+        self._qp()
+        return self._qp_stats(), f" (with the convexified Hessian; exact: HPIPM status {first})"
 
 
 @SolverFactory.register("casadi_sqp", doc="CasADi sqpmethod with HPIPM on the NMPC model compiled once to CasADi")
