@@ -97,7 +97,7 @@ def test_rti_failed_qp_is_a_failure(scen):
     u1 = ctrl.make_step(sc.x0)
     assert ctrl.last.status == "max_iterations" and not ctrl.last.success
     assert ctrl.last.action == "shift (solve failed)"
-    np.testing.assert_allclose(u1, ctrl.vehicle.saturate(ctrl.solver.backend._w[nlp.iu[1]]), atol=0)
+    np.testing.assert_allclose(u1, ctrl.vehicle.saturate(backend._U[1]), atol=0)
     backend._qp = good
     ctrl.make_step(sc.x0)
     assert ctrl.last.status == "optimal" and ctrl.last.iterations > 1   # converged after a failure
@@ -162,7 +162,7 @@ def test_state_constraints_and_yaw(scen, solver):
     np.testing.assert_allclose(r.states, ref.states, atol=1e-6 if solver == "casadi_sqp" else 2e-3)
     assert r.backend == ("casadi-sqp" if solver == "casadi_sqp" else "casadi-sqp-rti")
     nlp = Controller(d3, sc.settings.replace(solver=solver), state_constraints=X).solver.backend.compiled.nlp
-    assert nlp.stage_rows == [6] + [2] * 10                     # x(0) = x_k in stage 0, (21) in stages 1..N
+    assert nlp.stage_rows == [0] + [2] * 10 and nlp.stage_nx == [0] + [6] * 10   # x(0) eliminated; (21) in 1..N
 
 
 def test_nmpc_t_terminal_and_state_constraints_are_last_stage_rows(scen):
@@ -175,7 +175,7 @@ def test_nmpc_t_terminal_and_state_constraints_are_last_stage_rows(scen):
     a = NMPCSolver(pr, "casadi_sqp", mode="persistent")
     b = NMPCSolver(pr, "casadi_ipopt", mode="persistent")
     nlp = a.backend.compiled.nlp
-    assert nlp.stage_rows == [6, 2, 2, 2, 2, 3] and nlp.tags[-1] == ("terminal", 5, 0)
+    assert nlp.stage_rows == [0, 2, 2, 2, 2, 3] and nlp.tags[-1] == ("terminal", 5, 0)
     x = scen["1"].x0
     ra, rb = a.solve(x), b.solve(x)
     assert ra.success and rb.success
@@ -259,7 +259,7 @@ def test_any_prediction_model(scen, key, N, rti_bound):
     solvers = {s: NMPCSolver(pr, s, mode="persistent") for s in ("casadi_ipopt", "casadi_sqp", "casadi_sqp_rti")}
     nlp = solvers["casadi_sqp"].backend.compiled.nlp
     assert (nlp.nx, nlp.nu, nlp.N) == (7, 3, N)
-    assert qp_options(nlp, {})["nx"] == [7] * (N + 1) and nlp.stage_rows[0] == 7
+    assert qp_options(nlp, {})["nx"] == [0] + [7] * N and nlp.ix.shape == (N, 7)
     x0 = np.r_[scen[key].x0, 0.0]
     xs = {s: x0.copy() for s in solvers}
     traj = {s: [x0] for s in solvers}

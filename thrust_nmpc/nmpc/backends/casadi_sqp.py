@@ -122,8 +122,8 @@ def qp_options(nlp: CasadiNLP, hpipm: dict) -> dict:
     """CasADi ``conic("hpipm")`` options: the OCP structure of ``nlp`` (module doc) and HPIPM's."""
     hp = dict(hpipm)
     inf = float(hp.pop("inf", HPIPM_INF))
-    N, nx, nu = nlp.N, nlp.nx, nlp.nu
-    return {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": nlp.stage_rows, "inf": inf,
+    N, nu = nlp.N, nlp.nu
+    return {"N": N, "nx": nlp.stage_nx, "nu": [nu] * N + [0], "ng": nlp.stage_rows, "inf": inf,
             "hpipm": hp, "print_problem": False, "print_time": False, "error_on_fail": False}
 
 
@@ -292,14 +292,14 @@ class RtiBackend(SqpBackend):
         the QP at the yaw ``psi`` (default: the last measured one).  Returns its wall time; does
         nothing (0.0) before the first converged solve."""
         t0 = time.perf_counter()
-        if self._w is None or self._converge_next:
+        if self._X is None or self._converge_next:
             self._prepared = False
             return 0.0
         psi = self._psi if psi is None else float(psi)
         nlp = self.compiled.nlp
-        w, lam_g, _ = self._shifted(psi)
+        w, lam_g, _, x_pred = self._shifted(psi)
         t1 = time.perf_counter()
-        pval = self._parameters(w[nlp.ix[0]], psi).copy()   # x(0) at the prediction: initial rows vanish
+        pval = self._parameters(x_pred, psi).copy()      # linearised at the predicted measurement
         lin, qa = self._lin, self._qp.arg
         lin.arg[0][:], lin.arg[1][:], lin.arg[2][:] = w, pval, lam_g
         lin()
@@ -319,7 +319,7 @@ class RtiBackend(SqpBackend):
 
     # ------------------------------------------------------------------ feedback
     def solve(self, x: np.ndarray, psi: float, guess=None):
-        if guess is not None or self._w is None or self._converge_next:
+        if guess is not None or self._X is None or self._converge_next:
             res = super().solve(x, psi, guess)        # a converged SQP solve (module doc)
             self._converge_next, self._psi, self._prepared = not res.success, psi, False
             return res
@@ -377,7 +377,7 @@ class RtiBackend(SqpBackend):
                         "feedback: QP call overhead (CasADi interface)": t3 - t2 - hp,
                         "feedback: plan check and result": t4 - t3})
         self.timings = timings
-        return self._result(sol, prepare_s + t1 - t0, t4 - t1, success=ok)
+        return self._result(sol, x, prepare_s + t1 - t0, t4 - t1, success=ok)
 
     def _qp_stats(self) -> dict:
         """The QP's statistics, its wall time per call (CasADi accumulates it over buffer calls)."""
