@@ -11,12 +11,13 @@ dynamics, the input bounds and the terminal constraint to 1e-8 and is optimal to
 as a success on every path (:mod:`.result`).  Such ends happen on degenerate steps (inputs at
 their bounds with vanishing multipliers), where IPOPT's last digits converge slowly.
 
-The SQP paths (``casadi_sqp``, ``casadi_sqp_rti``; :mod:`.backends.casadi_sqp`) converge to 1e-9 in
-the primal infeasibility and the Lagrangian gradient (sqpmethod's own test, absolute), with
-complementarity checked to 1e-8 by thrust_nmpc, on QPs that HPIPM solves to residuals of 1e-10.
-Tight QP residuals matter: the SQP's multipliers are the last QP's, so its test cannot pass below
-the QP tolerance; 1e-10 keeps the closed loop within 1e-9 of IPOPT's on Scenarios 1-3
-(``results/benchmark.md``).  Why each value is what it is is said next to it.
+The SQP paths (``casadi_sqp``, ``casadi_sqp_rti``; :mod:`.backends.casadi_sqp`) converge to 1e-8 in
+the primal infeasibility and the Lagrangian gradient (sqpmethod's own test, absolute, unscaled),
+with complementarity checked to 1e-8 by thrust_nmpc, on QPs that HPIPM solves to residuals of
+1e-10.  The QP residuals must be well below the SQP's: its multipliers are the last QP's, so its
+test cannot pass below the QP tolerance.  1e-8 keeps the closed loop within 2e-9 of IPOPT's on
+Scenarios 1-3 (``results/benchmark.md``) and takes one SQP iteration less than 1e-9 on Scenario 3
+(its warm start's gradient error falls 0.2 -> 8e-5 -> 6e-9 -> 7e-12 over the iterations).
 """
 
 from __future__ import annotations
@@ -51,10 +52,14 @@ FATROP = {"tol": 1e-9, "print_level": 0, "acceptable_iter": 10**9}
 #: off: near the solution of a long horizon (Scenario 2) a full step can be below sqpmethod's
 #: default 1e-10 while the gradient test still needs one more iteration; the iteration limit and
 #: the convergence check end such solves instead.
-SQP = {"max_iter": 50, "tol_pr": 1e-9, "tol_du": 1e-9, "min_step_size": 1e-16, "print_header": False,
+SQP = {"max_iter": 50, "tol_pr": 1e-8, "tol_du": 1e-8, "min_step_size": 1e-16, "print_header": False,
        "print_iteration": False, "print_status": False, "print_time": False}
-#: HPIPM, the QP solver of the SQP paths (user options ``hpipm.NAME``): its "robust" mode, residual
-#: tolerances 1e-10 (module doc), at most 50 interior-point iterations per QP
+#: HPIPM, the QP solver of the SQP paths (user options ``hpipm.NAME``): residual tolerances 1e-10
+#: (module doc), at most 50 interior-point iterations per QP, its "robust" mode.  "speed" (no
+#: iterative refinement) takes 20-25 % less time per QP on Scenarios 1-3 with the same closed
+#: loops, but on the 7-state test model (tests/test_sqp.py) its QPs with the exact Hessian lead the
+#: SQP to another, worse KKT point (V 0.846 instead of IPOPT's 0.827 at the third step): not the
+#: default (docs/solvers.md)
 HPIPM = {"mode": "robust", "iter_max": 50, "res_g_max": 1e-10, "res_b_max": 1e-10, "res_d_max": 1e-10,
          "res_m_max": 1e-10}
 #: CasADi's HPIPM interface bounds every variable and replaces infinite bounds of the QP step by
