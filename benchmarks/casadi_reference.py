@@ -1,8 +1,12 @@
 """Plain CasADi reference of the u-NMPC / NMPC-t problems, written directly in CasADi (not
 through thrust_nmpc's formulations): the yardstick of ``bench_solvers.py``.
 
-Decision vector stage-wise [x_0, u_0, x_1, u_1, ..., x_N] (required by fatrop's structure
-detection), x_0 tied to the parameter p = (x_k, ψ) by an equality constraint.
+IPOPT and fatrop: decision vector stage-wise [x_0, u_0, x_1, u_1, ..., x_N] (required by fatrop's
+structure detection), x_0 tied to the parameter p = (x_k, ψ) by an equality constraint.
+``solver="sqp"``: CasADi's sqpmethod with HPIPM on the OCP structure, x_0 = p substituted (decision
+vector [u_0, x_1, u_1, ..., x_N], HPIPM's nx = [0, 6, ..., 6]), exact Hessian, tolerances 1e-8,
+HPIPM robust with residuals 1e-10 and infinite bounds at 1e4 (thrust_nmpc's defaults), warm start by
+the previous solution and multipliers shifted one stage, the last repeated.
 """
 
 import time
@@ -15,13 +19,17 @@ class CasadiReference:
     def __init__(self, N, Q, R, P=None, delta=None, g=9.81, dt=0.1, T_limit=19.62, eps=np.radians(10.0),
                  solver="ipopt", tol=1e-9):
         nx, nu = 6, 3
+        sqp = solver == "sqp"
         p = ca.SX.sym("p", nx + 1)
         psi = p[nx]
         w, lbw, ubw, gs, lbg, ubg, eq = [], [], [], [], [], [], []
         J = 0
-        Xk = ca.SX.sym("x0", nx)
-        w.append(Xk); lbw += [-ca.inf] * nx; ubw += [ca.inf] * nx
-        gs.append(Xk - p[:nx]); lbg += [0] * nx; ubg += [0] * nx; eq += [True] * nx
+        if sqp:
+            Xk = p[:nx]
+        else:
+            Xk = ca.SX.sym("x0", nx)
+            w.append(Xk); lbw += [-ca.inf] * nx; ubw += [ca.inf] * nx
+            gs.append(Xk - p[:nx]); lbg += [0] * nx; ubg += [0] * nx; eq += [True] * nx
         ue = np.array([g, 0, 0])
         for k in range(N):
             Uk = ca.SX.sym(f"u{k}", nu)
@@ -40,7 +48,17 @@ class CasadiReference:
             J += ca.mtimes([Xk.T, P, Xk])
             gs.append(ca.mtimes([Xk.T, P, Xk]) - delta); lbg += [-ca.inf]; ubg += [0]; eq += [False]
         nlp = {"x": ca.vertcat(*w), "p": p, "f": J, "g": ca.vertcat(*gs)}
-        if solver == "ipopt":
+        if sqp:
+            ng = [0] * N + [1 if P is not None else 0]
+            opts = {"qpsol": "hpipm", "print_time": False, "print_header": False, "print_iteration": False,
+                    "print_status": False, "tol_pr": 1e-8, "tol_du": 1e-8, "min_step_size": 1e-16, "max_iter": 50,
+                    "error_on_fail": False,
+                    "qpsol_options": {"N": N, "nx": [0] + [nx] * N, "nu": [nu] * N + [0], "ng": ng, "inf": 1e4,
+                                      "print_problem": False, "print_time": False, "error_on_fail": False,
+                                      "hpipm": {"mode": "robust", "iter_max": 50, "res_g_max": 1e-10,
+                                                "res_b_max": 1e-10, "res_d_max": 1e-10, "res_m_max": 1e-10}}}
+            solver = "sqpmethod"
+        elif solver == "ipopt":
             opts = {"ipopt": {"tol": tol, "print_level": 0, "sb": "yes", "bound_relax_factor": 0.0,
                               "warm_start_init_point": "yes", "mu_init": 1e-5, "mu_strategy": "adaptive",
                               "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
@@ -53,11 +71,15 @@ class CasadiReference:
         self.nlp = nlp
         self.S = ca.nlpsol("S", solver, nlp, opts)
         self.lbw, self.ubw, self.lbg, self.ubg = map(np.array, (lbw, ubw, lbg, ubg))
-        self.N, self.nx, self.nu, self.solver = N, nx, nu, solver
+        self.N, self.nx, self.nu, self.solver, self.sqp = N, nx, nu, solver, sqp
         self.w0, self.lam_g, self.lam_x = None, None, None
         stage = nx + nu
-        self.ix = np.array([[k * stage + j for j in range(nx)] for k in range(N + 1)])
-        self.iu = np.array([[k * stage + nx + j for j in range(nu)] for k in range(N)])
+        if sqp:
+            self.ix = np.array([[(k - 1) * stage + nu + j for j in range(nx)] for k in range(1, N + 1)])
+            self.iu = np.array([[k * stage + j for j in range(nu)] for k in range(N)])
+        else:
+            self.ix = np.array([[k * stage + j for j in range(nx)] for k in range(N + 1)])
+            self.iu = np.array([[k * stage + nx + j for j in range(nu)] for k in range(N)])
 
     def solve(self, x, psi=0.0):
         pval = np.r_[x, psi]
@@ -65,8 +87,16 @@ class CasadiReference:
         if self.w0 is None:
             w0 = np.zeros(len(self.lbw))
             w0[self.iu[:, 0]] = 9.81
-            w0[self.ix[0]] = x
+            if not self.sqp:
+                w0[self.ix[0]] = x
             args["x0"] = w0
+        elif self.sqp:                           # shifted primal and dual, the last stage repeated
+            stage, nd = self.nx + self.nu, self.nx
+            w, lg, lx = self.w0.copy(), self.lam_g.copy(), self.lam_x.copy()
+            w[:-stage] = self.w0[stage:]
+            lx[:-stage] = self.lam_x[stage:]
+            lg[:(self.N - 1) * nd] = self.lam_g[nd:self.N * nd]
+            args.update(x0=w, lam_g0=lg, lam_x0=lx)
         else:
             w = self.w0.copy()
             stage = self.nx + self.nu

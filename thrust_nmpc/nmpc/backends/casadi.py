@@ -384,7 +384,11 @@ class CompiledNLP:
         self.call = FastCall(self.solver)
         a = self.call.arg                 # nlpsol inputs: x0 p lbx ubx lbg ubg lam_x0 lam_g0
         a[2][:], a[3][:], a[4][:], a[5][:] = nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg
+        self.ready()
         self.compile_s = time.perf_counter() - t0
+
+    def ready(self) -> None:
+        """Hook after the solver's FastCall exists (subclasses bind checks to its outputs)."""
 
     def make_solver(self, plugin: str, options: dict, warm: bool):
         nlp = self.nlp

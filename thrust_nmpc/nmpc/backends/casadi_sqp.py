@@ -138,20 +138,34 @@ def lagrangian(nlp: CasadiNLP, hessian: str, lam_f, lam_g):
     return lam_f * nlp.f + ca.dot(lam_g, nlp.g)
 
 
+def kkt_function(nlp: CasadiNLP, inf: float):
+    """CasADi function (w, g, λ_g, λ_x) -> (primal infeasibility, complementarity) of a primal-dual
+    point: bounds and constraints violated by at most the first; |λ_i| times the distance to the
+    bound on its side (CasADi's sign: λ > 0 upper) at most the second, an infinite bound counted
+    at distance ``inf`` (HPIPM's stand-in), equality rows left out."""
+    ca = _casadi()
+    lb, ub = np.r_[nlp.lbg, nlp.lbx], np.r_[nlp.ubg, nlp.ubx]
+    w, g = ca.SX.sym("w", len(nlp.lbx)), ca.SX.sym("g", len(nlp.lbg))
+    lg, lx = ca.SX.sym("lam_g", len(nlp.lbg)), ca.SX.sym("lam_x", len(nlp.lbx))
+    v, lam = ca.vertcat(g, w), ca.vertcat(lg, lx)
+    viol, comp = [], []
+    for i in range(len(lb)):
+        if np.isfinite(lb[i]):
+            viol.append(lb[i] - v[i])
+        if np.isfinite(ub[i]):
+            viol.append(v[i] - ub[i])
+        if lb[i] != ub[i]:
+            du = ub[i] - v[i] if np.isfinite(ub[i]) else inf
+            dl = v[i] - lb[i] if np.isfinite(lb[i]) else inf
+            comp.append(ca.fabs(lam[i]) * ca.fmax(ca.if_else(lam[i] > 0, du, dl), 0))
+    mx = lambda e: ca.fmax(ca.mmax(ca.vertcat(*e)), 0) if e else ca.SX(0)  # noqa: E731
+    return ca.Function("kkt_check", [w, g, lg, lx], [mx(viol), mx(comp)], ["w", "g", "lam_g", "lam_x"], ["pr", "co"])
+
+
 def kkt_violation(nlp: CasadiNLP, w, g, lam_g, lam_x, inf: float) -> tuple[float, float]:
-    """(primal infeasibility, complementarity) of a primal-dual point: bounds and constraints
-    violated by at most the first; |λ_i| times the distance to the bound on its side (CasADi's
-    sign: λ > 0 upper) at most the second, an infinite bound counted at ``inf``."""
-    def parts(val, lb, ub, lam):
-        viol = float(max(0.0, np.max(lb - val, initial=0.0), np.max(val - ub, initial=0.0)))
-        lbf = np.where(np.isfinite(lb), lb, val - inf)
-        ubf = np.where(np.isfinite(ub), ub, val + inf)
-        dist = np.where(lam > 0, ubf - val, val - lbf)
-        dist = np.where(lb == ub, 0.0, np.maximum(dist, 0.0))
-        return viol, float(np.max(np.abs(lam) * dist, initial=0.0))
-    pg, cg = parts(g, nlp.lbg, nlp.ubg, lam_g)
-    px, cx = parts(w, nlp.lbx, nlp.ubx, lam_x)
-    return max(pg, px), max(cg, cx)
+    """:func:`kkt_function` evaluated once (the solvers bind it to their outputs instead)."""
+    pr, co = kkt_function(nlp, inf)(w, g, lam_g, lam_x)
+    return float(pr), float(co)
 
 
 class CompiledSQP(CompiledNLP):
@@ -170,8 +184,19 @@ class CompiledSQP(CompiledNLP):
         self.inf = float(hp.get("inf", HPIPM_INF))
         self.hessian = own["hessian"]
         self._convexified = None
+        self._kkt = kkt_function(nlp, self.inf)
         opts = self._sqp_options(self.hessian)
         return ca.nlpsol("S", "sqpmethod", nlp.nlp_dict(), opts)
+
+    def ready(self) -> None:
+        self._checks = {id(self.call): self._checker(self.call)}
+
+    def _checker(self, call: FastCall) -> FastCall:
+        """The KKT check reading a solver's output buffers (x, g, λ_g, λ_x) directly."""
+        k = FastCall(self._kkt)
+        for i, j in enumerate((0, 2, 4, 3)):          # nlpsol outputs: x f g lam_x lam_g lam_p
+            k.bind_arg(i, call.res[j])
+        return k
 
     def _sqp_options(self, hessian: str) -> dict:
         ca = _casadi()
@@ -194,13 +219,14 @@ class CompiledSQP(CompiledNLP):
             ca = _casadi()
             S = ca.nlpsol("S_convexified", "sqpmethod", self.nlp.nlp_dict(), self._sqp_options("convexified"))
             self._convexified = FastCall(S)
+            self._checks[id(self._convexified)] = self._checker(self._convexified)
             a, nlp = self._convexified.arg, self.nlp
             a[2][:], a[3][:], a[4][:], a[5][:] = nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg
         return self._convexified
 
     def _run(self, call: FastCall, w0, pval, lam_g0, lam_x0) -> NLPSolution:
         try:
-            st, w, f, g, lam_x, lam_g = self.run(call, w0, pval, lam_g0, lam_x0)
+            st, w, f, _, lam_x, lam_g = self.run(call, w0, pval, lam_g0, lam_x0)
         except RuntimeError as exc:          # e.g. a function evaluation that fails
             return NLPSolution(False, "numerical_error", w0, lam_g0, lam_x0, float("nan"), -1,
                                "sqpmethod: " + str(exc).strip().splitlines()[-1], {})
@@ -208,7 +234,9 @@ class CompiledSQP(CompiledNLP):
         status = status_from_name(name, bool(st.get("success", False)))
         sol = NLPSolution(status in SUCCESS, status, w, lam_g, lam_x, f, int(st.get("iter_count", -1)), name, st)
         if sol.ok:
-            pr, co = kkt_violation(self.nlp, w, g, lam_g, lam_x, self.inf)
+            check = self._checks[id(call)]
+            check()
+            pr, co = float(check.res[0][0]), float(check.res[1][0])
             if pr > self.tol_pr or co > self.tol_compl:
                 sol = sol._replace(ok=False, status="numerical_error",
                                    message=f"{name}, but the KKT check failed: primal infeasibility {pr:.2g} "
@@ -264,7 +292,8 @@ class RtiBackend(SqpBackend):
             ca.densify(ca.jacobian(gradL, nlp.p))]))
         self._Jp = self._lin.res[4].reshape(npar, ng).T
         self._Hwp = self._lin.res[5].reshape(npar, nw).T
-        self._fg = FastCall(ca.Function("rti_fg", [nlp.w, nlp.p], [nlp.f, nlp.g]))
+        viol = ca.fmax(ca.mmax(ca.fmax(nlp.lbg - nlp.g, nlp.g - nlp.ubg)), 0) if ng else ca.SX(0)
+        self._fg = FastCall(ca.Function("rti_check", [nlp.w, nlp.p], [nlp.f, viol]))   # the plan's value, NLP infeasibility
         self._qp = FastCall(ca.conic("rti_qp", "hpipm", {"h": H.sparsity(), "a": J.sparsity()},
                                      qp_options(nlp, c.hpipm_opts)))
         self._qp.bind_arg(2, self._lin.res[2])          # the QP's constraint matrix is J
@@ -347,10 +376,8 @@ class RtiBackend(SqpBackend):
             fg()
         except Exception as exc:        # a crashed solve is reported, never used
             self._converge_next = True
-            return self._crashed(exc, prepare_s + t1 - t0, time.perf_counter() - t1)
-        f, g = float(fg.res[0][0]), fg.res[1]
-        nlp = self.compiled.nlp
-        defect = float(max(0.0, np.max(nlp.lbg - g), np.max(g - nlp.ubg)))
+            return self._crashed(exc, t1 - t0, time.perf_counter() - t1)
+        f, defect = float(fg.res[0][0]), float(fg.res[1][0])
         iters = int(st.get("iter_count", -1))
         message = f"RTI: HPIPM status {st.get('return_status')} after {iters} iterations{note}; NLP infeasibility {defect:.2g}"
         lam_g, lam_x = qr[2].copy(), qr[3].copy()
@@ -377,7 +404,7 @@ class RtiBackend(SqpBackend):
                         "feedback: QP call overhead (CasADi interface)": t3 - t2 - hp,
                         "feedback: plan check and result": t4 - t3})
         self.timings = timings
-        return self._result(sol, x, prepare_s + t1 - t0, t4 - t1, success=ok)
+        return self._result(sol, x, t1 - t0, t4 - t1, success=ok)      # t1 - t0: preparation (when here) and set-up
 
     def _qp_stats(self) -> dict:
         """The QP's statistics, its wall time per call (CasADi accumulates it over buffer calls)."""
