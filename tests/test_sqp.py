@@ -277,3 +277,21 @@ def test_any_prediction_model(scen, key, N, rti_bound):
     assert np.abs(X["casadi_sqp_rti"] - X["casadi_sqp"]).max() < rti_bound
     assert "rti" in statuses
     assert np.abs(X["casadi_sqp"][:, 6]).max() > 0.005         # the lag state moves
+
+
+def test_rti_yaw_enters_through_the_embedding(scen):
+    """A yaw that differs from the one the QP was prepared at enters the feedback through the
+    parameter sensitivities: the input moves, linearly in the yaw difference."""
+    sc = scen["3"]
+    pr = NMPCProblem(sc.design)
+    us = {}
+    for dpsi in (0.0, 0.01, 0.02):
+        s = NMPCSolver(pr, "casadi_sqp_rti", mode="persistent")
+        first = s.solve(sc.x0, 0.6)
+        s.prepare(0.6)
+        r = s.solve(pr.model.step(sc.x0, first.u[0], 0.6), 0.6 + dpsi)
+        assert r.status == "rti"
+        us[dpsi] = r.u
+    d1, d2 = us[0.01] - us[0.0], us[0.02] - us[0.0]
+    assert np.abs(d1).max() > 1e-5
+    np.testing.assert_allclose(d2, 2 * d1, atol=0.02 * np.abs(d2).max())

@@ -4,8 +4,8 @@ one result type and success rule (:mod:`.result`), one set of solver defaults (:
 one warm-start shift (:mod:`.warmstart`), and the :class:`Controller` of a user's loop.
 
 Names are imported lazily: Pyomo is loaded when a solver is built, not by ``import``.  Building
-any NMPC solver (or ``import thrust_nmpc.nmpc.backends``) registers the ``casadi_ipopt`` and
-``casadi_fatrop`` solvers with Pyomo's ``SolverFactory``."""
+any NMPC solver (or ``import thrust_nmpc.nmpc.backends``) registers the ``casadi_ipopt``,
+``casadi_fatrop`` and ``casadi_sqp`` solvers with Pyomo's ``SolverFactory``."""
 
 from .._lazy import lazy_exports
 
