@@ -4,14 +4,15 @@ NMPC problem, converged every step (``casadi_sqp``) or one real-time iteration p
 
 Why: the NLPs (6)-(9) and (14)-(16) are small and almost quadratic — the dynamics (1) are linear in
 x and nonlinear only in the three inputs, the costs (8)-(9) quadratic — so a warm-started SQP
-converges in one or two iterations, each one QP that HPIPM solves by a Riccati recursion in
+converges in zero to two iterations, each one QP that HPIPM solves by a Riccati recursion in
 O(N (nx + nu)³).
 
-**The QP's structure** is the problem's (:class:`~.casadi.CasadiNLP` with ``layout="ocp"``): the
-variables stage-wise [x(0), u(0), ..., x(N)], stage k's gap rows x(k+1) − F(x(k), u(k); ψ) followed
-by its own constraints — stage 0 the initial constraint x(0) = x_k, stages 1..N the state
-constraints (21), the last stage also the terminal constraint (7c) — given to HPIPM as ``N``,
-``nx``, ``nu``, ``ng`` from the prediction model (``problem.nx``, ``problem.model.nu``; any
+**The QP's structure** is the problem's (:class:`~.casadi.CasadiNLP` with ``layout="ocp"``): x(0)
+eliminated (the initial constraint x(0) = x_k gives it as a parameter expression), the variables
+stage-wise [u(0), x(1), u(1), ..., x(N)], stage k's gap rows x(k+1) − F(x(k), u(k); ψ) followed by
+its own constraints — stages 1..N the state constraints (21), the last stage also the terminal
+constraint (7c) — given to HPIPM as ``N``, ``nx = [0, nx, ..., nx]``, ``nu``, ``ng`` from the
+prediction model (``problem.nx``, ``problem.model.nu``; any
 :class:`~thrust_nmpc.nmpc.prediction.PredictionModel`) and the constraint rows.  The measurement
 (x_k, ψ) is the NLP's parameter vector; CasADi's HPIPM interface bounds every variable, infinite
 bounds by :data:`~thrust_nmpc.nmpc.defaults.HPIPM_INF`.
@@ -21,15 +22,16 @@ bounds by :data:`~thrust_nmpc.nmpc.defaults.HPIPM_INF`.
 * ``"exact"`` (default): the Lagrangian's Hessian, not convexified — its state block is the
   cost's (the dynamics are linear in x), its input blocks carry the dynamics' curvature and may be
   indefinite while the QP's reduced Hessian (what HPIPM's Riccati recursion factorises) is
-  positive definite.  Convexifying it every iteration slows the steps where the first inputs
-  saturate (Scenario 1: 10-40 SQP iterations instead of 4-5, see ``docs/solvers.md``).  It is
+  positive definite.  Convexifying it every iteration slows the steps where the roll switches
+  between its bounds (Scenario 1: up to 20 SQP iterations instead of 4-6, see
+  ``docs/solvers.md``).  It is
   regularised when needed: a solve that fails with it is solved once more with the
   **convexified** Hessian (eigenvalues of each diagonal block clipped at 1e-7, CasADi's
   ``eigen-clip``), and the message says so;
 * ``"convexified"``: always that regularised Hessian;
 * ``"gauss-newton"``: the Hessian without the dynamics' second derivatives (the cost's, plus the
-  terminal constraint's multiplier times 2P): positive definite by construction, converges
-  linearly (measured in the benchmark).
+  terminal constraint's multiplier times 2P): positive semi-definite by construction (definite
+  when R is), converges linearly (Scenario 1: up to 31 iterations; measured in the benchmark).
 
 **Convergence check, every step.**  sqpmethod's own test (primal infeasibility < ``sqp.tol_pr``,
 Lagrangian gradient < ``sqp.tol_du``, both with the last QP's multipliers) and then thrust_nmpc's:
