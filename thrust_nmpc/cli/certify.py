@@ -10,13 +10,15 @@ from .common import EXIT_FAILED, EXIT_OK, int_at_least, positive_int
 
 def run(args) -> int:
     from ..certificates.audit import audit_design
-    from ..certificates.design import certify
+    from ..certificates.flight import FlightDesign, certify_spec
+    from ..certificates.flight_audit import audit_flight_design
     from ..io.designs import load_spec
     from ..reports.certificate import certificate_text, verdict
 
     spec = load_spec(args.file)
-    d = certify(spec)
-    rep = None if args.no_audit else audit_design(d, n_states=args.samples, n_psi=args.psi, seed=args.seed)
+    d = certify_spec(spec)
+    audit = audit_flight_design if isinstance(d, FlightDesign) else audit_design
+    rep = None if args.no_audit else audit(d, n_states=args.samples, n_psi=args.psi, seed=args.seed)
     ok, _ = verdict(d, rep)
     if args.json:
         out = d.to_dict()
@@ -31,7 +33,9 @@ def run(args) -> int:
 def add_parser(sub) -> None:
     c = sub.add_parser("certify", help="compute and audit the stability certificate of a design file",
                        description="Compute P, δ, ρ, Γ, Q*, c, γ, N0 (Propositions 1-4) for a design or "
-                                   "scenario file and audit them on the nonlinear model. Exit code 1 "
+                                   "scenario file and audit them on the nonlinear model (for an inner-loop "
+                                   "design, model = \"inner-loop\": the LQR terminal ingredients, δ, the "
+                                   "relaxed-DP horizon, audited on the inner-loop model). Exit code 1 "
                                    "when the design is not certified or the audit fails, 2 on bad input.")
     c.add_argument("file", help="design file (e.g. scenarios/table_iv_u_nmpc.toml), scenario file, or the "
                                 "name of a packaged one")

@@ -4,7 +4,8 @@
     thrust-nmpc run 1 --mode persistent --solver cyipopt --solver-option tol=1e-10
     thrust-nmpc run 1 --min-horizon             # Remark 2: smallest feasible N_T
     thrust-nmpc run my_scenario.toml            # any scenario file, or a packaged scenario's name
-    thrust-nmpc run experiment --out DIR        # Section VII conditions (Figures 7-9)
+    thrust-nmpc run experiment --out DIR        # Section VII conditions (Figures 7-9): the flight controllers
+    thrust-nmpc run experiment --paper          # + the paper's uncompensated controllers on the same plant
     thrust-nmpc run experiment --sweep          # + robustness sweep
 
 Running scenario 1 also runs its variant with the P and δ printed in Table III
@@ -60,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="solve from the measurement itself (the paper), whatever the file says")
     p.add_argument("--sweep", action="store_true",
                    help="experiment: also run the robustness sweep (attitude lag, thrust mismatch, delay)")
+    p.add_argument("--paper", action="store_true",
+                   help="experiment: also run the paper's uncompensated controllers (experiment-*-paper.toml) "
+                        "on the same plant")
 
 
 def build_parser(prog: str = "python -m thrust_nmpc.scenarios") -> argparse.ArgumentParser:
@@ -201,15 +205,16 @@ def _figures(scenarios, results, out) -> None:
 
 
 def _experiment(args) -> int:
-    """Section VII in simulation: both controllers under the plant of their files."""
-    from ..io.scenarios import EXPERIMENT, load_scenario, scenario_path
+    """Section VII in simulation: the flight controllers (and with ``--paper`` the paper's) under
+    the plant of their files."""
+    from ..io.scenarios import EXPERIMENT, EXPERIMENT_PAPER, load_scenario, scenario_path
     from ..reports import figures
     from ..reports.markdown import markdown
     out = OutputDir(args.out or "out/experiment", "run experiment")
     rows, results, rc = [], [], EXIT_OK
     scenarios = []
     try:
-        for key in EXPERIMENT:
+        for key in EXPERIMENT + (EXPERIMENT_PAPER if args.paper else []):
             sc, paper = load_scenario(scenario_path(key))
             sc = _configure(sc, args)
             scenarios.append(sc)

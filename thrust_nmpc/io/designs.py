@@ -22,8 +22,25 @@ A **design file** holds a controller spec::
 A file may start from another with ``base = "other.toml"`` (:mod:`.toml_files`).  A scenario file
 holds a design in its ``[design]`` table (:mod:`.scenarios`).  Unknown keys are errors.
 
+A **flight design** (``model = "inner-loop"``, issue 10) is certified for the inner-loop-aware
+model (:mod:`thrust_nmpc.certificates.flight`) instead of (1)::
+
+    name = "Flight NMPC-t"
+    scheme = "nmpc-t"
+    model = "inner-loop"
+    vehicle = "../models/crazyflie2.toml"   # its [inner_loop] table: the lags and gains
+    Q = [10, 10, 10, 1, 1, 1, 0.1, 0.1, 0.01]   # p, v, roll, pitch, thrust states (scalar, diagonal or full)
+    R = 0.1
+    N = 8
+    kappa = 2.0                # P = κ P_lqr
+    offset_free = true         # carry and estimate a constant acceleration bias
+    disturbance_bound = 0.35   # ‖d‖ [m/s²] over which X_f is certified
+    [inner_loop]               # optional: overrides of the vehicle's (thrust_nmpc.model.inner_loop)
+    tau_roll = 0.15
+
 A **vehicle file** holds ``g``, ``dt``, ``T_limit``, ``eps_c_deg`` (and optional ``name``,
-``description``), at the top level or in a ``[vehicle]`` table.
+``description``, and an ``[inner_loop]`` table: :class:`~thrust_nmpc.model.inner_loop.InnerLoop`),
+at the top level or in a ``[vehicle]`` table.
 """
 
 from __future__ import annotations
@@ -32,17 +49,23 @@ import math
 from pathlib import Path
 
 from ..certificates.design import ControllerSpec
+from ..certificates.flight import FlightSpec
 from ..errors import ParameterError
+from ..model.inner_loop import InnerLoop
 from ..model.local_controller import FeedbackGains
 from ..model.vehicle import Vehicle
 from .resources import locate
 from .toml_files import read_toml
 
 DESIGN_KEYS = {"name", "description", "scheme", "vehicle", "Q", "R", "U", "K1", "K2", "M", "N",
-               "P", "delta", "paper"}
+               "P", "delta", "paper", "model"}
+MODELS = ("translational", "inner-loop")
+FLIGHT_DESIGN_KEYS = {"name", "description", "scheme", "model", "vehicle", "Q", "R", "N", "kappa", "offset_free",
+                      "disturbance_bound", "inner_loop", "paper"}
+REQUIRED_FLIGHT_KEYS = {"scheme", "model", "vehicle", "Q", "R", "N"}
 PAPER_KEYS = {"P", "delta", "r2", "rho", "c", "gamma", "N0", "N_U", "table"}
 REQUIRED_DESIGN_KEYS = {"scheme", "vehicle", "Q", "R", "U", "K1", "K2", "M", "N"}
-VEHICLE_KEYS = {"name", "g", "dt", "T_limit", "eps_c_deg", "description"}
+VEHICLE_KEYS = {"name", "g", "dt", "T_limit", "eps_c_deg", "description", "inner_loop"}
 REQUIRED_VEHICLE_KEYS = {"g", "dt", "T_limit", "eps_c_deg"}
 
 
@@ -65,6 +88,8 @@ def vehicle_from_dict(data: dict, source: str = "vehicle") -> Vehicle:
         v = data[key]
         if not isinstance(v, (int, float)) or isinstance(v, bool):
             raise ParameterError(f"{source}: {key}={v!r} must be a number")
+    if "inner_loop" in data:                 # validated here too, so that a bad table fails on load
+        InnerLoop.from_dict(data["inner_loop"], source=f"{source}[inner_loop]")
     return Vehicle(g=float(data["g"]), dt=float(data["dt"]), T_limit=float(data["T_limit"]),
                    eps_c=math.radians(data["eps_c_deg"]), name=str(data.get("name", Path(source).stem)))
 
@@ -84,8 +109,46 @@ def _vehicle(value, source: str) -> Vehicle:
     raise ParameterError(f"{source}: vehicle={value!r} must be a file path or a table")
 
 
-def spec_from_dict(data: dict, source: str = "design") -> ControllerSpec:
-    """Build and validate a :class:`ControllerSpec` from a design mapping (see module doc)."""
+def load_inner_loop(path: str | Path) -> InnerLoop:
+    """The ``[inner_loop]`` table of a vehicle file (the defaults of
+    :class:`~thrust_nmpc.model.inner_loop.InnerLoop` where it has none)."""
+    p = locate(path, "models", "vehicle file")
+    data = read_toml(p)
+    data = data.get("vehicle", data)
+    return InnerLoop.from_dict(data.get("inner_loop", {}), source=f"{p}[inner_loop]")
+
+
+def flight_spec_from_dict(data: dict, source: str = "design") -> FlightSpec:
+    """Build and validate a :class:`~thrust_nmpc.certificates.flight.FlightSpec` from a flight
+    design mapping (``model = "inner-loop"``, module doc)."""
+    check_keys(data, FLIGHT_DESIGN_KEYS, REQUIRED_FLIGHT_KEYS, source, "a flight design")
+    veh_value = data["vehicle"]
+    vehicle = _vehicle(veh_value, source)
+    if isinstance(veh_value, str):
+        loop = load_inner_loop(veh_value)
+    else:
+        loop = InnerLoop.from_dict(veh_value.get("inner_loop", {}), source=f"{source}[vehicle][inner_loop]")
+    if "inner_loop" in data:
+        loop = InnerLoop.from_dict(data["inner_loop"], source=f"{source}[inner_loop]", base=loop)
+    for key, typ in (("kappa", (int, float)), ("disturbance_bound", (int, float)), ("offset_free", bool)):
+        if key in data and (not isinstance(data[key], typ) or (typ is not bool and isinstance(data[key], bool))):
+            raise ParameterError(f"{source}: {key}={data[key]!r} must be " + ("true or false" if typ is bool else "a number"))
+    kw = {k: data[k] for k in ("kappa", "offset_free", "disturbance_bound") if k in data}
+    try:
+        return FlightSpec(scheme=data["scheme"], vehicle=vehicle, loop=loop, Q_state=data["Q"], R=data["R"],
+                          N=data["N"], name=str(data.get("name", Path(source).stem)), **kw)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+
+
+def spec_from_dict(data: dict, source: str = "design") -> ControllerSpec | FlightSpec:
+    """Build and validate a :class:`ControllerSpec` from a design mapping (see module doc), or a
+    :class:`~thrust_nmpc.certificates.flight.FlightSpec` when it says ``model = "inner-loop"``."""
+    model = data.get("model", "translational") if isinstance(data, dict) else None
+    if model not in MODELS:
+        raise ParameterError(f"{source}: model={model!r} is not one of {MODELS}")
+    if model == "inner-loop":
+        return flight_spec_from_dict(data, source)
     check_keys(data, DESIGN_KEYS, REQUIRED_DESIGN_KEYS, source, "a design")
     paper = data.get("paper", {})
     if not isinstance(paper, dict) or set(paper) - PAPER_KEYS:
@@ -111,7 +174,7 @@ def design_table(data: dict, path: str | Path) -> tuple[dict, str]:
     return data, str(path)
 
 
-def load_spec(path: str | Path) -> ControllerSpec:
+def load_spec(path: str | Path) -> ControllerSpec | FlightSpec:
     """A design file, or the ``[design]`` table of a scenario file (a path, or a packaged name)."""
     p = locate(path, "scenarios", "design file")
     d, source = design_table(read_toml(p), p)

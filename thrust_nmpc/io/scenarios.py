@@ -32,7 +32,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..certificates.design import Design, certify
+from ..certificates.design import Design
+from ..certificates.flight import FlightDesign, certify_spec
 from ..errors import ParameterError
 from ..nmpc.problem import StateConstraints
 from ..nmpc.settings import ControllerSettings, settings_from_dict
@@ -48,6 +49,8 @@ PAPER_RUN_KEYS = {"convergence_s", "compute_mean_ms", "compute_min_ms", "compute
 CONTROLLERS = ("nmpc-t", "u-nmpc", "local")
 NOMINAL = ["1", "2", "3", "4"]
 EXPERIMENT = ["experiment-nmpc-t", "experiment-u-nmpc"]
+#: the paper's uncompensated controllers on the same plant (Section VII as printed)
+EXPERIMENT_PAPER = ["experiment-nmpc-t-paper", "experiment-u-nmpc-paper"]
 
 
 def scenario_path(key: str | Path) -> Path:
@@ -58,7 +61,7 @@ def scenario_path(key: str | Path) -> Path:
     try:
         return locate(key, "scenarios", "scenario")
     except ParameterError:
-        known = ", ".join(NOMINAL + ["1-paper-table"] + EXPERIMENT)
+        known = ", ".join(NOMINAL + ["1-paper-table"] + EXPERIMENT + EXPERIMENT_PAPER)
         raise ParameterError(f"scenario {key!r} is neither a file nor a packaged scenario "
                              f"(short keys {known}; packaged files in {data_dir('scenarios')})") from None
 
@@ -98,13 +101,13 @@ def _read(path) -> tuple[dict, Path]:
     return read_toml(p), p
 
 
-def load_controller_config(path) -> tuple[Design, ControllerSettings, StateConstraints | None]:
+def load_controller_config(path) -> tuple[Design | FlightDesign, ControllerSettings, StateConstraints | None]:
     """(design, settings, state constraints) of a scenario file, or of a design file (its scheme,
     default settings)."""
     data, p = _read(path)
     if "design" not in data:                       # a design file
         d, source = design_table(data, p)
-        return certify(spec_from_dict(d, source=source)), ControllerSettings(), None
+        return certify_spec(spec_from_dict(d, source=source)), ControllerSettings(), None
     sc, _ = _scenario(data, p)
     return sc.design, sc.settings, sc.state_constraints
 
@@ -129,7 +132,7 @@ def _scenario(data: dict, path) -> tuple[Scenario, dict]:
     if controller not in CONTROLLERS:
         raise ParameterError(f"{path}: controller={controller!r} is not one of {CONTROLLERS}")
     d, source = design_table(data, path)
-    design = certify(spec_from_dict(d, source=source))
+    design = certify_spec(spec_from_dict(d, source=source))
     if controller != "local" and controller != design.spec.scheme:
         raise ParameterError(f"{path}: controller={controller!r} does not match the design's scheme "
                              f"{design.spec.scheme!r}")

@@ -19,6 +19,7 @@ This is (54) of the paper; (25) prints Δt/2 where Δt²/2 is meant (docs/reprod
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -88,16 +89,30 @@ def virtual_inputs(x, gains: FeedbackGains) -> np.ndarray:
     return gains.K1 * x[..., :3] + gains.K2 * x[..., 3:]
 
 
+def feedback_law_terms(ux, uy, uz, psi, g: float, sqrt: Callable = np.sqrt, asin: Callable = np.arcsin,
+                       atan: Callable = np.arctan, sin: Callable = np.sin, cos: Callable = np.cos):
+    """(T, φ, θ) of (22) from the virtual inputs (u_x, u_y, u_z): the single definition, written
+    against the elementary functions so that numpy (:func:`feedback_law`) and Pyomo (the
+    offset-free target of :mod:`thrust_nmpc.nmpc.inner_loop_model`) share it.  a_ψ(T, φ, θ) of (3)
+    equals (u_x, u_y, u_z) for u_z + g > 0."""
+    c, s = cos(psi), sin(psi)
+    T = sqrt(ux**2 + uy**2 + (uz + g) ** 2)
+    phi = asin((ux * s - uy * c) / T)
+    theta = atan((ux * c + uy * s) / (uz + g))
+    return T, phi, theta
+
+
+def _clipped_arcsin(z):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.arcsin(np.clip(z, -1.0, 1.0))
+
+
 def feedback_law(v, psi, g: float) -> np.ndarray:
     """The map (22) from virtual inputs v = [u_x, u_y, u_z] (..., 3) to u = [T, φ, θ] (..., 3)."""
     v = np.asarray(v, dtype=float)
-    ux, uy, uz = v[..., 0], v[..., 1], v[..., 2]
-    psi = np.asarray(psi, dtype=float)
-    c, s = np.cos(psi), np.sin(psi)
-    T = np.sqrt(ux**2 + uy**2 + (uz + g) ** 2)
     with np.errstate(invalid="ignore", divide="ignore"):
-        phi = np.arcsin(np.clip((ux * s - uy * c) / T, -1.0, 1.0))
-    theta = np.arctan((ux * c + uy * s) / (uz + g))
+        T, phi, theta = feedback_law_terms(v[..., 0], v[..., 1], v[..., 2], np.asarray(psi, dtype=float), g,
+                                           asin=_clipped_arcsin)
     return np.stack(np.broadcast_arrays(T, phi, theta), axis=-1)
 
 

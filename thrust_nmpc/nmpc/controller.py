@@ -11,13 +11,18 @@
 One step (:meth:`Controller.make_step`):
 
 1. the measurement (x_k, ψ_k) is validated (:class:`~thrust_nmpc.errors.ParameterError` otherwise);
-2. with an input delay of d steps (``settings.delay_steps``), the state the vehicle will be in when
-   this step's output arrives is predicted by the model (1) through the controller's **own** d
-   queued outputs: x̂ = f(…f(x_k, q_1)…, q_d) (before the first outputs, the queue holds the hover
-   input u_e, the vehicle's state before a flight); d = 0 solves from x_k (the paper);
+2. the prediction model's state at k is the measurement itself for the paper's model (1); for an
+   inner-loop-aware design the estimator of :mod:`.estimator` builds it from the measured position
+   and velocity (and attitude, when given: ``x`` may be [p, v, φ, θ(, T)]) and the set-points the
+   controller itself sent (the lag states; the bias d of offset-free designs);
+   with an input delay of d steps (``settings.delay_steps``), the state the vehicle will be in when
+   this step's output arrives is then predicted by the prediction model through the controller's
+   **own** d queued outputs: x̂ = F(…F(x_k, q_1)…, q_d) (before the first outputs, the queue holds
+   the hover input u_e, the vehicle's state before a flight); d = 0 solves from x_k (the paper);
 3. the law gives the output: NMPC-t (6)-(10) or u-NMPC (14)-(17) solved from x̂ — the first input
    u*(0) of a successful solve (:mod:`.result`), projected onto U (4) when it is outside by at most
-   ``settings.input_tolerance`` — or u_loc (22) for ``law="local"``;
+   ``settings.input_tolerance`` — or the model's local controller (u_loc (22) for the paper's
+   model) for ``law="local"``;
 4. a failed solve goes to the failure policy (``settings.on_failure``): ``raise``
    (:class:`~thrust_nmpc.errors.SolveError`), ``local`` (u_loc when x̂ ∈ X_f (33), where it is
    admissible), ``shift`` (the next input of the last converged plan); a policy that cannot act
@@ -35,9 +40,12 @@ from pathlib import Path
 import numpy as np
 
 from ..certificates.design import ControllerSpec, Design, certify
+from ..certificates.flight import FlightDesign, FlightSpec, certify_flight
 from ..errors import ParameterError, SolveError
-from .prediction import PredictionModel, TranslationalModel
-from .problem import NMPCProblem, StateConstraints, check_measurement
+from ..model.costs import terminal_cost
+from .estimator import make_estimator
+from .prediction import PredictionModel
+from .problem import DESIGNS, NMPCProblem, StateConstraints, check_measurement, model_for_design
 from .settings import ControllerSettings
 
 log = logging.getLogger(__name__)
@@ -67,14 +75,15 @@ class StepInfo:
         The solver's u*(0) before projection onto U (NaN without a successful solve).
     u_projection : float
         max |u − u_solver| (the projection onto U).
-    x_measured : ndarray (6,)
+    x_measured : ndarray (6,) (or longer, with a measured attitude)
         The measurement x_k.
-    x_solved : ndarray (6,)
-        The state the problem was solved from: x_k, or the prediction x̂ through the queued outputs.
+    x_solved : ndarray (nx,)
+        The state the problem was solved from: x_k (or its estimate), or the prediction x̂ through
+        the queued outputs.
     psi : float
     prepare_s, solve_s, total_s : float
         Wall times: before the solver call, the solver call, the whole step.
-    x_plan, u_plan : ndarrays (N+1, 6), (N, 3)
+    x_plan, u_plan : ndarrays (N+1, nx), (N, 3)
         The predicted plan of the solve (empty for the local law).
     message : str
         The solver's words, or why a policy could not act.
@@ -109,22 +118,26 @@ class Controller:
 
     Parameters
     ----------
-    design : Design or ControllerSpec
-        The certified design (a spec is certified first: :func:`~thrust_nmpc.certificates.certify`).
+    design : Design, FlightDesign, ControllerSpec or FlightSpec
+        The certified design (a spec is certified first: :func:`~thrust_nmpc.certificates.certify`,
+        :func:`~thrust_nmpc.certificates.flight.certify_flight`).
     settings : ControllerSettings, optional
         Solver, mode, failure policy, input delay, ... (defaults: :class:`ControllerSettings`).
     state_constraints : StateConstraints, optional
         X of (21) on x(1..N).
     model : PredictionModel, optional
-        The prediction model (:mod:`.prediction`); default the paper's (1)-(3).
+        The prediction model (:mod:`.prediction`); default the design's
+        (:func:`~.problem.model_for_design`: (1)-(3), or the inner-loop-aware model).
     """
 
-    def __init__(self, design: Design | ControllerSpec, settings: ControllerSettings | None = None, *,
+    def __init__(self, design: Design | FlightDesign | ControllerSpec | FlightSpec, settings: ControllerSettings | None = None, *,
                  state_constraints: StateConstraints | None = None, model: PredictionModel | None = None):
         if isinstance(design, ControllerSpec):
             design = certify(design)
-        if not isinstance(design, Design):
-            raise ParameterError(f"design={design!r} must be a Design (certify a ControllerSpec) or a ControllerSpec")
+        elif isinstance(design, FlightSpec):
+            design = certify_flight(design)
+        if not isinstance(design, DESIGNS):
+            raise ParameterError(f"design={design!r} must be a Design or FlightDesign (or a spec to certify)")
         settings = ControllerSettings() if settings is None else settings
         if not isinstance(settings, ControllerSettings):
             raise ParameterError(f"settings={settings!r} must be a ControllerSettings")
@@ -133,8 +146,9 @@ class Controller:
         self.problem: NMPCProblem | None = None
         self.solver = None
         if model is None:
-            model = TranslationalModel(self.vehicle, design.spec.gains)
+            model = model_for_design(design)
         self.model = model
+        self.estimator = make_estimator(model, settings.estimator)
         if settings.law == "nmpc":
             from .solver import NMPCSolver
             self.problem = NMPCProblem(design, N=settings.horizon, state_constraints=state_constraints, model=model)
@@ -180,12 +194,15 @@ class Controller:
         ``pending`` (d inputs, oldest first) says what is in flight; default: hover u_e."""
         d = self.settings.delay_steps
         if pending is None:
-            queue = [self.vehicle.u_e.copy() for _ in range(d)]
+            queue = [self.model.u_e.copy() for _ in range(d)]
         else:
             queue = [np.asarray(u, float).reshape(3).copy() for u in pending]
             if len(queue) != d:
                 raise ParameterError(f"pending has {len(queue)} inputs; the controller's delay is {d} step(s)")
         self._queue = queue
+        self._applied = queue[0].copy() if queue else self.model.u_e.copy()
+        if self.estimator is not None:
+            self.estimator.reset()
         self._tail = np.empty((0, 3))
         self._k = 0
         self.last = None
@@ -195,8 +212,9 @@ class Controller:
     # ------------------------------------------------------------------ the step
     @property
     def nx(self) -> int:
-        """Dimension of the state ``make_step`` expects."""
-        return self.model.nx
+        """Dimension of the measurement ``make_step`` expects (6 = [x, y, z, vx, vy, vz]; the
+        prediction model's state may be larger: ``model.nx``)."""
+        return self.model.measurement_sizes[0]
 
     def predict(self, x: np.ndarray, psi: float) -> np.ndarray:
         """The state when the next output arrives: x propagated by the prediction model through the
@@ -208,12 +226,20 @@ class Controller:
     def make_step(self, x, psi: float = 0.0) -> np.ndarray:
         """The output for the measurement (x_k, ψ_k): [T, φ, θ] ∈ U (4) (module doc)."""
         t0 = time.perf_counter()
-        x, psi = check_measurement(x, psi, self.nx)
-        x_hat = self.predict(x, psi)
+        sizes = self.model.measurement_sizes
+        try:
+            x, psi = check_measurement(x, psi, np.size(x) if np.size(x) in sizes else sizes[0])
+        except ParameterError as exc:
+            if len(sizes) == 1:
+                raise
+            raise ParameterError(f"{exc} (or one of the lengths {sizes}: {self.model.name} measurements with "
+                                 f"the attitude {self.model.state_names[6:max(sizes)]})") from None
+        x_now = x if self.estimator is None else self.estimator.update(x, psi, self._applied)
+        x_hat = self.predict(x_now, psi)
         veh = self.vehicle
         info = dict(status="n/a", success=False, iterations=0, value=np.nan, terminal_value=np.nan,
                     u_solver=_NAN3, u_projection=0.0, prepare_s=0.0, solve_s=0.0,
-                    x_plan=np.empty((0, 6)), u_plan=np.empty((0, 3)), message="")
+                    x_plan=np.empty((0, self.model.nx)), u_plan=np.empty((0, 3)), message="")
         if self.solver is None:
             u = self.model.local_input(x_hat, psi)
             action = "local"
@@ -221,6 +247,7 @@ class Controller:
                 u, action = veh.saturate(u), "local-saturated"
         else:
             u, action = self._solve(x_hat, psi, info, t0, x)
+        self._applied = (self._queue[0] if self._queue else u).copy()   # what acts over [t_k, t_k+1)
         self._queue.append(u.copy())
         self._queue.pop(0)
         self.last = StepInfo(self._k, action, u=u.copy(), x_measured=x, x_solved=x_hat, psi=psi,
@@ -231,8 +258,11 @@ class Controller:
     def _solve(self, x_hat, psi, info, t0, x):
         veh, s = self.vehicle, self.settings
         res = self.solver.solve(x_hat, psi)
+        term = res.terminal_value
+        if res.success and self.problem.terminal:         # F (9) of the model's deviation (33)
+            term = float(terminal_cost(self.model.deviation(res.x[-1], psi), self.problem.P))
         info.update(status=res.status, iterations=res.iterations, value=res.value,
-                    terminal_value=res.terminal_value, prepare_s=res.prepare_s, solve_s=res.solve_s,
+                    terminal_value=term, prepare_s=res.prepare_s, solve_s=res.solve_s,
                     x_plan=res.x, u_plan=res.u, message=res.message)
         if res.success:
             u_raw = res.u[0]
@@ -249,12 +279,12 @@ class Controller:
         # the solve failed: the policy decides, or says why it cannot
         why = f"solve failed at step {self._k}: {res.status}" + (f" ({res.message})" if res.message else "")
         if s.on_failure == "local":
-            E = self.design.terminal_set
-            if E.contains(x_hat):
-                log.warning("%s; applying u_loc (22) (x in X_f)", why)
+            E, e = self.design.terminal_set, self.model.deviation(x_hat, psi)
+            if E.contains(e):
+                log.warning("%s; applying the local controller (x in X_f)", why)
                 return self.model.local_input(x_hat, psi), "local (solve failed)"
             why += (f"; the 'local' policy cannot act: the state is outside X_f "
-                    f"(xᵀPx = {float(E.value(x_hat)):.4g} > δ = {E.level:.4g})")
+                    f"(eᵀPe = {float(E.value(e)):.4g} > δ = {E.level:.4g})")
         elif s.on_failure == "shift":
             if len(self._tail):
                 u, self._tail = veh.saturate(self._tail[0]), self._tail[1:]

@@ -2,8 +2,14 @@
 
 The NMPC problem, the Pyomo factory, every backend and the warm start see a prediction model only
 through :class:`PredictionModel`: its state dimension ``nx`` and names, the equilibrium
-(x_e, u_e), the numpy step, the Pyomo dynamics constraints and a local controller (the completion
-of the warm-start shift, the ``local`` failure policy, the cold start).  The paper's model (1)-(3)
+(x_e, u_e), the numpy step, the Pyomo dynamics constraints, a local controller (the completion
+of the warm-start shift, the ``local`` failure policy, the cold start) and the **deviations** the
+costs (8)-(9) and the terminal set (33) measure: ℓ = ‖e_x‖²_Q + ‖e_u‖²_R and F = ‖e_x(N)‖²_P with
+e_x = x − x_e, e_u = u − u_e for the paper's model; a model may measure them from a target that
+depends on the state (the offset-free target of :mod:`.inner_loop_model`, which also expresses
+them in the yaw frame).  :meth:`PredictionModel.deviation` is the numpy form,
+:meth:`PredictionModel.pyomo_state_deviation` / :meth:`~PredictionModel.pyomo_input_deviation` the
+Pyomo terms that :func:`~thrust_nmpc.nmpc.pyomo_model.build_model` puts into the objective.  The paper's model (1)-(3)
 is :class:`TranslationalModel`; richer models (e.g. with the inner attitude loop's lag) implement
 the same interface, and every solve path then handles them unchanged.
 
@@ -33,6 +39,8 @@ class PredictionModel:
     nx: int = 6
     nu: int = 3
     state_names: tuple[str, ...] = TRANSLATIONAL_STATES
+    #: lengths of the measurement ``Controller.make_step`` accepts (the first is the usual one)
+    measurement_sizes: tuple[int, ...] = (6,)
     vehicle: Vehicle
 
     @property
@@ -48,6 +56,24 @@ class PredictionModel:
     def step(self, x, u, psi) -> np.ndarray:
         """x⁺ = F(x, u; ψ), numpy, vectorised over leading dimensions."""
         raise NotImplementedError
+
+    def deviation(self, x, psi) -> np.ndarray:
+        """e_x, the state deviation of the costs (8)-(9) and of X_f (33) (numpy, vectorised):
+        x − x_e."""
+        return np.asarray(x, float) - self.x_e
+
+    def input_deviation(self, x, u, psi) -> np.ndarray:
+        """e_u, the input deviation of the stage cost (8): u − u_e."""
+        return np.asarray(u, float) - self.u_e
+
+    def pyomo_state_deviation(self, m, i: int) -> list:
+        """Pyomo terms of e_x at stage i (x(i) − x_e)."""
+        x_e = self.x_e
+        return [m.x[i, j] - float(x_e[j]) if x_e[j] != 0 else m.x[i, j] for j in range(self.nx)]
+
+    def pyomo_input_deviation(self, m, i: int) -> list:
+        """Pyomo terms of e_u at stage i (u(i) − u_e)."""
+        return [m.u[i, l] - float(self.u_e[l]) for l in range(self.nu)]
 
     def pyomo_dynamics(self, m) -> None:
         """Add ``m.dynamics[i, j]`` (i ∈ m.Iu, j ∈ m.J) to the Pyomo model ``m``."""

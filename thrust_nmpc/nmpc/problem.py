@@ -16,9 +16,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..certificates.design import Design
+from ..certificates.flight import FlightDesign
 from ..errors import ParameterError
 from ..linalg import as_finite_array
+from .inner_loop_model import InnerLoopModel
 from .prediction import PredictionModel, TranslationalModel
+
+#: the designs a problem (and a controller) accepts: the paper's, and the inner-loop-aware ones
+DESIGNS = (Design, FlightDesign)
+
+
+def model_for_design(design) -> PredictionModel:
+    """The prediction model a design is certified for: the paper's (1)-(3) with the design's gains
+    (:class:`~.prediction.TranslationalModel`) for a :class:`Design`, the inner-loop-aware model
+    with the design's LQR gain for a :class:`FlightDesign`."""
+    if isinstance(design, FlightDesign):
+        return InnerLoopModel.from_design(design)
+    return TranslationalModel(design.spec.vehicle, design.spec.gains)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,8 +104,7 @@ class NMPCProblem:
     state_constraints : StateConstraints or None
         X of (21), imposed on x(1..N).
     model : PredictionModel or None
-        The prediction model (:mod:`.prediction`); None: the paper's (1)-(3),
-        :class:`~.prediction.TranslationalModel` with the design's gains.
+        The prediction model (:mod:`.prediction`); None: the design's (:func:`model_for_design`).
     """
 
     design: Design
@@ -105,7 +118,7 @@ class NMPCProblem:
             raise ParameterError(f"N={N!r} must be an integer >= 1")
         object.__setattr__(self, "N", int(N))
         if self.model is None:
-            object.__setattr__(self, "model", TranslationalModel(self.design.spec.vehicle, self.design.spec.gains))
+            object.__setattr__(self, "model", model_for_design(self.design))
         nx = self.model.nx
         for name, mat in (("Q", self.Q), ("P", self.P)):
             if mat.shape != (nx, nx):

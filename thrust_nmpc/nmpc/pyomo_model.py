@@ -56,11 +56,13 @@ def build_model(problem: NMPCProblem, x0, psi: float = 0.0, yaw_variable: bool =
     m.initial = pyo.Constraint(m.J, rule=lambda m_, j: m_.x[0, j] == m_.x0[j])
     model.pyomo_dynamics(m)
 
-    xs = lambda i: [m.x[i, j] for j in range(nx)]  # noqa: E731
-    us = lambda i: [m.u[i, l] for l in range(nu)]  # noqa: E731
-    running = sum(stage_cost(xs(i), us(i), problem.Q, problem.R, model.u_e) for i in range(N))
+    # ℓ (8) and F (9) of the model's deviations (x(i) − x_e, u(i) − u_e for the paper's model)
+    ex = model.pyomo_state_deviation
+    no_ref = np.zeros(nu)
+    running = sum(stage_cost(ex(m, i), model.pyomo_input_deviation(m, i), problem.Q, problem.R, no_ref)
+                  for i in range(N))
     if problem.terminal:
-        m.terminal_value = pyo.Expression(expr=terminal_cost(xs(N), problem.P))
+        m.terminal_value = pyo.Expression(expr=terminal_cost(ex(m, N), problem.P))
         m.terminal = pyo.Constraint(expr=m.terminal_value <= problem.delta)
         m.cost = pyo.Objective(expr=running + m.terminal_value)
     else:

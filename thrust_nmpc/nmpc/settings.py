@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from ..errors import ParameterError
+from .estimator import estimator_settings
 
 LAWS = ("nmpc", "local")
 POLICIES = ("raise", "local", "shift")
@@ -64,6 +65,11 @@ class ControllerSettings:
     """Cold restarts of a failed solve from perturbed starts before the failure policy acts
     (:mod:`thrust_nmpc.nmpc.solver`): a symmetric start can sit on a saddle of the NLP."""
 
+    estimator: dict = field(default_factory=dict)
+    """Noise levels of the state estimator of inner-loop-aware designs (:mod:`.estimator`:
+    ``position_std``, ``velocity_std``, ``acceleration_std``, ``disturbance_std``), over its
+    defaults; must stay empty for the paper's model, whose state is the measurement."""
+
     def __post_init__(self):
         if self.law not in LAWS:
             raise ParameterError(f"law={self.law!r} is not one of {LAWS}")
@@ -74,6 +80,10 @@ class ControllerSettings:
         if not isinstance(self.solver_options, dict) or not all(isinstance(k, str) for k in self.solver_options):
             raise ParameterError(f"solver_options={self.solver_options!r} must be a mapping of option names to values")
         object.__setattr__(self, "solver_options", dict(self.solver_options))
+        if not isinstance(self.estimator, dict):
+            raise ParameterError(f"estimator={self.estimator!r} must be a mapping of noise levels")
+        estimator_settings(self.estimator)               # validates keys and values
+        object.__setattr__(self, "estimator", dict(self.estimator))
         if self.on_failure not in POLICIES:
             raise ParameterError(f"on_failure={self.on_failure!r} is not one of {POLICIES}")
         tol = self.input_tolerance

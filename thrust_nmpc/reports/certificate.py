@@ -6,6 +6,7 @@ import numpy as np
 
 from ..certificates.audit import AuditReport
 from ..certificates.design import Design, largest_equal_saturation, saturation_margins
+from ..certificates.flight import FlightDesign, flight_verdict
 from ..linalg import eig_max, eig_min
 
 
@@ -17,7 +18,46 @@ def _blocks(P: np.ndarray) -> str:
     return np.array2string(P, precision=4, suppress_small=True)
 
 
-def certificate_text(d: Design, audit: AuditReport | None = None) -> str:
+def flight_certificate_text(d: FlightDesign, audit: AuditReport | None = None) -> str:
+    """The certificate of an inner-loop-aware design (:mod:`thrust_nmpc.certificates.flight`)."""
+    s = d.spec
+    v, lp = s.vehicle, s.loop
+    lin = d.linear
+    lines = [
+        f"Certificate: {s.name}  [{s.scheme}, inner-loop model, N = {s.N}]",
+        f"  vehicle      {v.name}: g = {v.g} m/s², Δt = {v.dt} s, T_limit = {v.T_limit} m/s², "
+        f"ε_c = {np.degrees(v.eps_c):.4g}°",
+        f"  inner loop   τ_φ = {lp.tau_roll:g} s, τ_θ = {lp.tau_pitch:g} s, τ_T = {lp.tau_thrust:g} s; gains "
+        f"k_φ = {lp.gain_roll:g}, k_θ = {lp.gain_pitch:g}, k_T = {lp.gain_thrust:g}; RK4 substeps {lp.substeps}",
+        f"  states       {', '.join(s.layout.state_names)}"
+        + (f"  (offset-free: bias d certified for ‖d‖ <= {s.disturbance_bound:g} m/s²)" if s.offset_free else ""),
+        f"  LQR          K = {np.array2string(d.K, precision=3, suppress_small=True, max_line_width=200)}",
+        f"               spectral radius of A + BK = {max(abs(np.linalg.eigvals(d.A_K))):.4f}; "
+        f"DARE residual {d.lqr_residual:.2g}",
+        f"  P            κ P_lqr, κ = {s.kappa:g}; λ(P) ∈ [{eig_min(d.P_state):.4g}, {eig_max(d.P_state):.4g}]",
+        f"  linear part  μ = {lin.mu:.4f} (κ − 1 at d = 0) over {lin.vertices} vertices of the biased Jacobians",
+        f"  δ            {d.delta:.6g}  (inputs in U: {d.delta_input:.6g}; remainder dominated: "
+        f"{d.delta_remainder:.6g}; binding: {d.binding})",
+        f"               proved (F(e⁺) − F(e) + ℓ)/ℓ <= {d.excess:.3g} on X_f; semi-axes "
+        f"{np.array2string(d.terminal_set_state.semi_axes(), precision=4)}",
+        f"               inner-loop outputs covered: T ∈ [{d.remainder.box[0]:.4f}, {d.remainder.box[1]:.4f}], "
+        f"|φ| <= {d.remainder.box[2]:.4f}, |θ| <= {d.remainder.box[3]:.4f}",
+        f"  ρ            {d.rho:.6f}  (F(e⁺) <= ρ F(e) on X_f)",
+        f"  u-NMPC       γ_2 = {d.gammas[1]:.4f} (γ_k <= {d.gammas.max():.4f}); smallest certified horizon "
+        f"N_min = {d.N_min}; α_N at N = {s.N}: {d.alpha:.4g}; covers V_N <= {d.sublevel:.4g}",
+    ]
+    if audit is not None:
+        lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ × biases, worst margins:")
+        for c in audit.checks:
+            tag = "ok " if c.passed else "FAIL"
+            lines.append(f"    [{tag}] {c.statement:<50} {c.worst_margin: .4e}  at ψ = {c.worst_psi:+.3f}")
+    lines.append(f"  verdict      {verdict(d, audit)[1]}")
+    return "\n".join(lines)
+
+
+def certificate_text(d: Design | FlightDesign, audit: AuditReport | None = None) -> str:
+    if isinstance(d, FlightDesign):
+        return flight_certificate_text(d, audit)
     s = d.spec
     v = s.vehicle
     U_max, binding = largest_equal_saturation(v)
@@ -52,10 +92,12 @@ def certificate_text(d: Design, audit: AuditReport | None = None) -> str:
     return "\n".join(lines)
 
 
-def verdict(d: Design, audit: AuditReport | None = None, N: int | None = None) -> tuple[bool, str]:
+def verdict(d: Design | FlightDesign, audit: AuditReport | None = None, N: int | None = None) -> tuple[bool, str]:
     """(certified, text) of a design at horizon ``N`` (default the spec's): NMPC-t needs M ⪰ Q*
     (Proposition 3, Theorem 1); u-NMPC needs N >= N0 of (20) (Proposition 4, Theorem 2); a failed
-    audit (when given) withdraws either."""
+    audit (when given) withdraws either.  Inner-loop-aware designs: :func:`~thrust_nmpc.certificates.flight.flight_verdict`."""
+    if isinstance(d, FlightDesign):
+        return flight_verdict(d, audit, N)
     s = d.spec
     N = s.N if N is None else N
     if s.scheme == "nmpc-t":

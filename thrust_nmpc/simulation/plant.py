@@ -21,13 +21,18 @@ experimental conditions of Section VII in simulation.  Between samples the conti
 
 are integrated with ``scipy.integrate.solve_ivp``, where
 
-* the inner attitude loop tracks the commanded roll and pitch as first-order lags,
-  τ φ̇_a = φ_c − φ_a and τ θ̇_a = θ_c − θ_a (``attitude_tau``; 0 = ideal tracking);
-* the thrust is T_a = ``thrust_gain`` · T_c (model mismatch; 1 = none);
+* the inner attitude loop tracks the commanded roll and pitch as first-order lags with a gain
+  per axis, τ_φ φ̇_a = k_φ φ_c − φ_a and τ_θ θ̇_a = k_θ θ_c − θ_a (``attitude_tau``, one value or
+  [roll, pitch]; 0 = ideal tracking; ``attitude_gain``, one value or [roll, pitch]);
+* the thrust is T_a = ``thrust_gain`` · T_c (a thrust-coefficient or mass error; 1 = none),
+  reached through a first-order motor lag τ_T Ṫ_a = thrust_gain · T_c − T_a (``thrust_tau``;
+  0 = at once);
+* a constant acceleration ``disturbance`` (world frame, m/s²: a steady wind) adds to a_ψ;
 * the yaw ψ(t) is not constant: a seeded random walk sampled at the sampling instants and
   linearly interpolated in between (``yaw_model="random_walk"``, ``yaw_rate_std`` in rad/√s), or
   ψ(t) = ψ0 + A sin(2πt/period) (``"sinusoid"``), or constant;
-* the measurement adds seeded Gaussian noise (``noise_std``: position, velocity, yaw);
+* the measurement adds seeded Gaussian noise (``noise_std``: position, velocity, yaw); with
+  ``measure_attitude`` it also returns the inner loop's roll and pitch (with the yaw's noise level);
 * the input computed from x_k is applied from k + ``delay_steps`` (Section VII-A: one step;
   before the first computed input arrives the vehicle hovers, u = u_e).
 
@@ -73,10 +78,20 @@ class PlantSettings:
 
     Attributes
     ----------
-    attitude_tau : float
-        Time constant [s] of the inner attitude loop (first-order lag on φ, θ); 0 = ideal.
+    attitude_tau : float or (float, float)
+        Time constant [s] of the inner attitude loop (first-order lag on φ, θ; one value or
+        [roll, pitch]); 0 = ideal.
+    attitude_gain : float or (float, float)
+        Steady-state roll / roll set-point and pitch / pitch set-point (1 = exact tracking).
     thrust_gain : float
-        Applied thrust / commanded thrust (1 = no mismatch).
+        Applied thrust / commanded thrust (1 = no mismatch; 0.97 = a 3 % thrust-coefficient error
+        or a 3 % heavier vehicle).
+    thrust_tau : float
+        Motor (thrust) time constant [s]; 0 = the thrust follows at once.
+    disturbance : (float, float, float)
+        Constant acceleration [m/s²] in the world frame added to a_ψ (a steady wind).
+    measure_attitude : bool
+        ``measure`` returns [x, y, z, vx, vy, vz, φ, θ] (the inner loop's attitude) instead of the 6 states.
     delay_steps : int
         Input delay in sampling periods (Section VII-A: 1).
     yaw_model : {"constant", "random_walk", "sinusoid"}
@@ -95,9 +110,13 @@ class PlantSettings:
         Tolerances of ``solve_ivp``.
     """
 
-    attitude_tau: float = 0.0
+    attitude_tau: float | tuple = 0.0
     thrust_gain: float = 1.0
     delay_steps: int = 0
+    attitude_gain: float | tuple = 1.0
+    thrust_tau: float = 0.0
+    disturbance: tuple = (0.0, 0.0, 0.0)
+    measure_attitude: bool = False
     yaw_model: str = "constant"
     yaw0: float = 0.0
     yaw_rate_std: float = 0.0
@@ -109,12 +128,29 @@ class PlantSettings:
     atol: float = 1e-12
 
     def __post_init__(self):
-        for name in ("attitude_tau", "thrust_gain", "yaw0", "yaw_rate_std", "yaw_amplitude", "yaw_period", "rtol", "atol"):
+        for name in ("attitude_tau", "attitude_gain"):
+            v = getattr(self, name)
+            pair = tuple(v) if isinstance(v, (list, tuple, np.ndarray)) else (v,)
+            if len(pair) not in (1, 2) or any(isinstance(a, bool) or not isinstance(a, (int, float, np.floating))
+                                              or not math.isfinite(a) for a in pair):
+                raise ParameterError(f"{name}={v!r} must be a finite number or a pair [roll, pitch]")
+            if name == "attitude_tau" and min(pair) < 0:
+                raise ParameterError(f"attitude_tau={v!r} must be >= 0")
+            if name == "attitude_gain" and min(pair) <= 0:
+                raise ParameterError(f"attitude_gain={v!r} must be > 0")
+            object.__setattr__(self, name, float(pair[0]) if len(pair) == 1 else tuple(float(a) for a in pair))
+        for name in ("thrust_gain", "thrust_tau", "yaw0", "yaw_rate_std", "yaw_amplitude", "yaw_period", "rtol", "atol"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ParameterError(f"{name}={v!r} must be a finite number")
-        if self.attitude_tau < 0:
-            raise ParameterError(f"attitude_tau={self.attitude_tau} must be >= 0")
+        if self.thrust_tau < 0:
+            raise ParameterError(f"thrust_tau={self.thrust_tau} must be >= 0")
+        dist = np.asarray(self.disturbance, float).ravel() if not isinstance(self.disturbance, str) else None
+        if dist is None or dist.shape != (3,) or not np.all(np.isfinite(dist)):
+            raise ParameterError(f"disturbance={self.disturbance!r} must be three finite accelerations [m/s²]")
+        object.__setattr__(self, "disturbance", tuple(float(a) for a in dist))
+        if not isinstance(self.measure_attitude, bool):
+            raise ParameterError(f"measure_attitude={self.measure_attitude!r} must be true or false")
         if self.thrust_gain <= 0:
             raise ParameterError(f"thrust_gain={self.thrust_gain} must be > 0")
         if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer)) or self.delay_steps < 0:
@@ -130,9 +166,22 @@ class PlantSettings:
         object.__setattr__(self, "delay_steps", int(self.delay_steps))
 
     @property
+    def taus(self) -> tuple[float, float]:
+        """(τ_φ, τ_θ)."""
+        a = self.attitude_tau
+        return (a, a) if isinstance(a, float) else a
+
+    @property
+    def gains(self) -> tuple[float, float]:
+        """(k_φ, k_θ)."""
+        a = self.attitude_gain
+        return (a, a) if isinstance(a, float) else a
+
+    @property
     def nominal(self) -> bool:
-        return (self.attitude_tau == 0 and self.thrust_gain == 1 and self.delay_steps == 0
-                and self.yaw_model == "constant" and not any(self.noise_std))
+        return (max(self.taus) == 0 and self.gains == (1.0, 1.0) and self.thrust_gain == 1 and self.thrust_tau == 0
+                and not any(self.disturbance) and self.delay_steps == 0 and self.yaw_model == "constant"
+                and not any(self.noise_std))
 
 
 def zero_mismatch(yaw0: float = 0.0) -> PlantSettings:
@@ -161,11 +210,13 @@ class SimulatedPlant:
 
     def reset(self, x0) -> None:
         self.state = np.asarray(x0, float).copy()
-        self.att = np.zeros(2)             # actual (φ, θ) of the inner loop, starting level
+        #: the inner loop's actual (T, φ, θ): hovering level before the flight (u_e commanded)
+        self.out = np.array([self.s.thrust_gain * self.vehicle.g, 0.0, 0.0])
         self.pending = [self.vehicle.u_e.copy() for _ in range(self.s.delay_steps)]
 
     def log_columns(self, k: int) -> dict:
-        return {"yaw_true": self.yaw(k * self.vehicle.dt), "delay_steps": self.s.delay_steps}
+        return {"yaw_true": self.yaw(k * self.vehicle.dt), "delay_steps": self.s.delay_steps,
+                "T_true": float(self.out[0]), "phi_true": float(self.out[1]), "theta_true": float(self.out[2])}
 
     def yaw(self, t: float) -> float:
         """True yaw at time t (linear between samples for the random walk)."""
@@ -177,43 +228,45 @@ class SimulatedPlant:
         return float((1 - w) * self.yaw_samples[k] + w * self.yaw_samples[k + 1])
 
     def measure(self, k: int) -> tuple[np.ndarray, float]:
-        """Measured state and yaw at sample k (seeded noise)."""
+        """Measured state (and attitude, with ``measure_attitude``) and yaw at sample k (seeded noise)."""
         sp, sv, sy = self.s.noise_std
         noise = np.r_[self.rng_noise.normal(0, sp, 3) if sp else np.zeros(3),
                       self.rng_noise.normal(0, sv, 3) if sv else np.zeros(3)]
         yaw_noise = self.rng_noise.normal(0, sy) if sy else 0.0
-        return self.state + noise, self.yaw(k * self.vehicle.dt) + yaw_noise
+        x = self.state + noise
+        if self.s.measure_attitude:
+            x = np.r_[x, self.out[1:] + (self.rng_noise.normal(0, sy, 2) if sy else 0.0)]
+        return x, self.yaw(k * self.vehicle.dt) + yaw_noise
 
     def advance(self, k: int, u_command) -> np.ndarray:
         """Queue ``u_command`` (computed at k), apply the command due at k over [kΔt, (k+1)Δt)
-        and return that command (what the vehicle's inner loop received; its thrust is then
-        scaled by ``thrust_gain`` and its attitude tracked with the lag)."""
+        and return that command (what the vehicle's inner loop received; it then produces the
+        thrust thrust_gain·T_c and the attitude k·(φ_c, θ_c) through the lags)."""
         self.pending.append(np.asarray(u_command, float).copy())
         u = self.pending.pop(0)
         veh, s = self.vehicle, self.s
-        T = s.thrust_gain * u[0]
+        kr, kp = s.gains
+        goal = np.array([s.thrust_gain * u[0], kr * u[1], kp * u[2]])
+        taus = np.array([s.thrust_tau, *s.taus])
+        lag = taus > 0
+        out = np.where(lag, self.out, goal)                  # channels without a lag jump to their goal
+        dist = s.disturbance
         t0, t1 = k * veh.dt, (k + 1) * veh.dt
-        if s.attitude_tau == 0:
-            self.att = u[1:].copy()
+        idx = np.flatnonzero(lag)
 
         def rhs(t, z):
-            if s.attitude_tau > 0:
-                phi, th = z[6], z[7]
-            else:
-                phi, th = u[1], u[2]
-            a = acceleration(T, phi, th, self.yaw(t), veh.g, sin=math.sin, cos=math.cos)
-            dz = [z[3], z[4], z[5], a[0], a[1], a[2]]
-            if s.attitude_tau > 0:
-                dz += [(u[1] - z[6]) / s.attitude_tau, (u[2] - z[7]) / s.attitude_tau]
-            return dz
-        z0 = np.r_[self.state, self.att] if s.attitude_tau > 0 else self.state
-        sol = solve_ivp(rhs, (t0, t1), z0, method="DOP853", rtol=s.rtol, atol=s.atol)
+            y = out.copy()
+            y[idx] = z[6:]
+            a = acceleration(y[0], y[1], y[2], self.yaw(t), veh.g, sin=math.sin, cos=math.cos)
+            return [z[3], z[4], z[5], a[0] + dist[0], a[1] + dist[1], a[2] + dist[2],
+                    *((goal[idx] - z[6:]) / taus[idx])]
+        sol = solve_ivp(rhs, (t0, t1), np.r_[self.state, out[idx]], method="DOP853", rtol=s.rtol, atol=s.atol)
         if not sol.success:
             raise SimulationError(f"plant integration failed at k={k}: {sol.message}")
         z = sol.y[:, -1]
         self.state = z[:6].copy()
-        if s.attitude_tau > 0:
-            self.att = z[6:8].copy()
+        out[idx] = z[6:]
+        self.out = out
         return u.copy()
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..certificates.design import Design
+from ..certificates.flight import FlightDesign
 from ..errors import ParameterError
 from ..linalg import as_finite_array
 from ..nmpc.problem import StateConstraints
@@ -23,8 +24,9 @@ class Scenario:
     Attributes
     ----------
     name : str
-    design : Design
-        Certificate and spec (scheme, Q, R, N, P, δ).
+    design : Design or FlightDesign
+        Certificate and spec (scheme, Q, R, N, P, δ); a FlightDesign selects the inner-loop-aware
+        prediction model.
     x0 : array (6,)
     psi : float
         Yaw ψ [rad] of the nominal plant, constant (Section II-A).
@@ -50,8 +52,8 @@ class Scenario:
     description: str = ""
 
     def __post_init__(self):
-        if not isinstance(self.design, Design):
-            raise ParameterError(f"design={self.design!r} must be a Design")
+        if not isinstance(self.design, (Design, FlightDesign)):
+            raise ParameterError(f"design={self.design!r} must be a Design or a FlightDesign")
         object.__setattr__(self, "x0", as_finite_array("x0", self.x0, (6,)))
         if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
             raise ParameterError(f"steps={self.steps!r} must be an integer >= 1")

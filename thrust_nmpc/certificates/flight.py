@@ -1,0 +1,497 @@
+"""Stability ingredients of the inner-loop-aware designs (issue 10): the quasi-infinite-horizon
+construction of Chen & Allgöwer (Automatica 34 (1998) 1205-1217), in its discrete-time form, for
+the model of :mod:`thrust_nmpc.model.inner_loop`, and a relaxed-dynamic-programming horizon
+certificate for u-NMPC around the same local controller.  numpy/scipy only.
+
+The paper's terminal ingredients rest on the exact feedback linearisation (22), which needs the
+attitude to follow its set-point instantly.  With the inner-loop lags it does not exist; instead
+(``docs/flight-certificates.md`` has the argument in full):
+
+1. **Local controller**: the LQR gain K of the linearisation (A, B) at hover (yaw frame, d = 0;
+   :func:`~thrust_nmpc.model.inner_loop.linear_structure`) for the stage cost (Q, R):
+   s = s_s + K e, e the deviation from the target (:func:`~thrust_nmpc.model.inner_loop.deviation_terms`).
+2. **Terminal cost** F(e) = eᵀPe with P = κ P_lqr, κ > 1: P solves the Lyapunov equation
+   A_Kᵀ P A_K − P = −κ Q*,  A_K = A + BK,  Q* = Q + KᵀRK  (P_lqr solves it with κ = 1).
+3. **Terminal set** X_f = {eᵀPe <= δ} with δ the largest level such that
+   (i) the local input lies in U (4) on X_f — exact, by support functions, for every steady state
+       of a bias ‖d‖ <= ``disturbance_bound``;
+   (ii) the remainder φ(e) = e⁺ − A_K e of the nonlinear step is dominated:
+       ‖φ(e)‖_P <= L(δ) ‖e‖_P  with  2 a L + L² <= (κ − 1) q,  a = ‖P^½ A_K P^-½‖, q = λmin(P^-½ Q* P^-½),
+       where L(δ) is a proved bound (second derivatives of a_0 (3) over the box of inner-loop
+       outputs that X_f reaches, plus the change of the Jacobian between hover and the biased
+       steady states).  Then F(e⁺) − F(e) + ℓ(e, Ke) <= 0 on X_f (Assumption 1 / (13)), which makes
+       X_f invariant and proves NMPC-t stable (Theorem 1's argument, for every ψ: the dynamics in
+       the yaw frame do not depend on ψ).
+4. **u-NMPC**: on X_f the local controller gives V_k(e) <= γ_k ℓ*(e) with
+   γ_1 = 1,  γ_k = λmax(Q^-½ P Q^-½) · min(1, λ_ℓ (1 − ρ^k)/(1 − ρ)),  λ_ℓ = λmax(P^-½ Q* P^-½),
+   ρ = 1 − q (the decrease in 3 gives F(e_{i+1}) <= ρ F(e_i) and Σ_{i<k} ℓ_i <= F(e)); Grüne's LP
+   (:func:`~.horizon.alpha_lp`) turns them into the smallest certified horizon, on the sublevel
+   set {V_N <= δ / λmax(Q^-½ P Q^-½)} (the chain of :mod:`.horizon`).
+
+What is proved and what is sampled: the bound L(δ) and the support functions are proofs about
+the prediction model (up to floating point); :func:`thrust_nmpc.certificates.flight_audit.audit_flight_design`
+checks (i), the decrease, the contraction and the remainder bound itself at sampled states, yaws
+and biases with the model's own numpy step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import CertificateError, ParameterError
+from ..linalg import eig_max, eig_min, require_definite
+from ..model.inner_loop import InnerLoop, Layout, LinearStructure, linear_structure
+from ..model.vehicle import Vehicle
+from .design import certify
+from .ellipsoid import Ellipsoid
+from .horizon import alpha_closed_form, alpha_lp, smallest_horizon
+
+SCHEMES = ("nmpc-t", "u-nmpc")
+
+
+def _weight(name: str, value, n: int) -> np.ndarray:
+    """A weight matrix from a scalar (s I), a diagonal (list of n) or a full n×n matrix."""
+    a = np.asarray(value, float)
+    if a.ndim == 0:
+        a = float(a) * np.eye(n)
+    elif a.shape == (n,):
+        a = np.diag(a)
+    if a.shape != (n, n) or not np.all(np.isfinite(a)):
+        raise ParameterError(f"{name} must be a scalar, {n} diagonal entries or an {n}x{n} matrix; got shape {a.shape}")
+    return 0.5 * (a + a.T)
+
+
+@dataclass(frozen=True, eq=False)
+class FlightSpec:
+    """What the designer chooses for an inner-loop-aware design.
+
+    Attributes
+    ----------
+    scheme : {"nmpc-t", "u-nmpc"}
+    vehicle : Vehicle
+        g, Δt and the input set U (4) of the set-points.
+    loop : InnerLoop
+        The inner loop's lags and gains (:mod:`thrust_nmpc.model.inner_loop`).
+    Q_state : array (nz, nz)
+        Stage weight of the steered states (p, v, φ, θ, [T]) (8); positive definite.
+    R : array (3, 3)
+        Stage weight of the set-points' deviation from their target (8); positive definite (LQR).
+    N : int
+        Prediction horizon.
+    kappa : float
+        Margin κ > 1 of the terminal cost P = κ P_lqr (room for the nonlinearity).
+    offset_free : bool
+        Carry a constant acceleration bias d (3 states, d⁺ = d) estimated by the controller, and
+        measure the costs from the target it shifts to (:mod:`thrust_nmpc.nmpc.inner_loop_model`).
+    disturbance_bound : float
+        ‖d‖ [m/s²] over which X_f is certified (offset-free designs; 0 otherwise).
+    name : str
+    """
+
+    scheme: str
+    vehicle: Vehicle
+    loop: InnerLoop
+    Q_state: np.ndarray
+    R: np.ndarray
+    N: int
+    kappa: float = 1.2
+    offset_free: bool = True
+    disturbance_bound: float = 0.5
+    name: str = "flight design"
+
+    def __post_init__(self):
+        if self.scheme not in SCHEMES:
+            raise ParameterError(f"scheme={self.scheme!r} is not one of {SCHEMES}")
+        if not isinstance(self.vehicle, Vehicle):
+            raise ParameterError(f"vehicle={self.vehicle!r} must be a Vehicle")
+        if not isinstance(self.loop, InnerLoop):
+            raise ParameterError(f"loop={self.loop!r} must be an InnerLoop")
+        nz = self.layout.nz
+        object.__setattr__(self, "Q_state", require_definite("Q", _weight("Q", self.Q_state, nz)))
+        object.__setattr__(self, "R", require_definite("R", _weight("R", self.R, 3)))
+        if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
+            raise ParameterError(f"N={self.N!r} must be an integer >= 1")
+        object.__setattr__(self, "N", int(self.N))
+        k = self.kappa
+        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k <= 1:
+            raise ParameterError(f"kappa={k!r} must be a number > 1 (P = κ P_lqr needs room for the nonlinearity)")
+        object.__setattr__(self, "kappa", float(k))
+        if not isinstance(self.offset_free, bool):
+            raise ParameterError(f"offset_free={self.offset_free!r} must be true or false")
+        b = self.disturbance_bound
+        if isinstance(b, bool) or not isinstance(b, (int, float)) or not math.isfinite(b) or b < 0:
+            raise ParameterError(f"disturbance_bound={b!r} must be a number >= 0 [m/s²]")
+        if b >= self.vehicle.g / 2:
+            raise ParameterError(f"disturbance_bound={b!r} must be < g/2 = {self.vehicle.g / 2:g}")
+        object.__setattr__(self, "disturbance_bound", float(b) if self.offset_free else 0.0)
+
+    @property
+    def layout(self) -> Layout:
+        return Layout(thrust=self.loop.thrust_state, disturbance=self.offset_free)
+
+    @property
+    def Q(self) -> np.ndarray:
+        """Stage weight of the prediction model's whole state (the bias block is 0: its deviation
+        from the target is identically 0)."""
+        nx, nz = self.layout.nx, self.layout.nz
+        Q = np.zeros((nx, nx))
+        Q[:nz, :nz] = self.Q_state
+        return Q
+
+    def replace(self, **changes) -> "FlightSpec":
+        from dataclasses import replace
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True, eq=False)
+class RemainderBound:
+    """The proved componentwise bound |φ₂,i(e)| <= ½ γ_i ℓ(e, Ke) of the second-order remainder on
+    X_f at the level ``delta`` (module doc, point 3 (ii); :func:`remainder_bound`), Γ₂ the bound of
+    φ₂ᵀPφ₂ / ℓ², ``box`` the inner-loop outputs covered: (T_min, T_max, |φ| max, |θ| max)."""
+
+    delta: float
+    gamma: np.ndarray
+    Gamma2: float
+    box: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class FlightDesign:
+    """An inner-loop-aware design and its certificate (module doc).
+
+    Attributes
+    ----------
+    spec : FlightSpec
+    structure : LinearStructure   the model's affine-plus-nonlinear form and its linearisation (A, B).
+    K : (3, nz)        LQR gain (yaw frame): s = s_s + K e.
+    P_lqr : (nz, nz)   the DARE solution; P_state = κ P_lqr the terminal weight.
+    Q_star : (nz, nz)  Q + KᵀRK.
+    q : float          λmin(P^-½ Q* P^-½) (ρ = 1 − q).
+    linear : LinearMargin  the linear part of the decrease over the biased steady states (μ = κ − 1 at d = 0).
+    delta : float      the level of X_f: min(delta_input, delta_remainder).
+    delta_input, delta_remainder : float   the largest levels for (i) and for (ii).
+    binding : str      which of them binds ("inputs" or "remainder").
+    remainder : RemainderBound  the bound at δ.
+    excess : float     the proved bound of (F(e⁺) − F(e) + ℓ)/ℓ on X_f (<= 0: Assumption 1 holds).
+    steady_box : (T_s min, T_s max, |φ_s| max, |θ_s| max) over ‖d‖ <= disturbance_bound.
+    rho : float        1 − q: F(e⁺) <= ρ F(e) on X_f.
+    lqr_residual : float  max |A_Kᵀ P_lqr A_K − P_lqr + Q*|.
+    gammas : (n,)      γ_k of the u-NMPC bound, k = 1..n (n >= N).
+    N_min : int | None smallest horizon with α_N > 0 (u-NMPC; None above the search range).
+    alpha : float      α_N at the spec's N by the LP (nan for N < 2).
+    sublevel : float   c_ℓ = δ / λmax(Q^-½ P Q^-½): the u-NMPC certificate covers {V_N <= c_ℓ}.
+    """
+
+    spec: FlightSpec
+    structure: LinearStructure
+    K: np.ndarray
+    P_lqr: np.ndarray
+    Q_star: np.ndarray
+    q: float
+    linear: LinearMargin
+    delta: float
+    delta_input: float
+    delta_remainder: float
+    binding: str
+    remainder: RemainderBound
+    excess: float
+    steady_box: tuple[float, float, float, float]
+    rho: float
+    lqr_residual: float
+    gammas: np.ndarray
+    N_min: int | None
+    alpha: float
+    sublevel: float
+    P_source: str = field(default="κ P_lqr (DARE)")
+
+    @property
+    def P_state(self) -> np.ndarray:
+        """Terminal weight of the steered states, κ P_lqr."""
+        return self.spec.kappa * self.P_lqr
+
+    @property
+    def P(self) -> np.ndarray:
+        """Terminal weight of the prediction model's whole state (identity on the bias block, whose
+        deviation is identically 0), so that X_f is an :class:`Ellipsoid` of the model's dimension."""
+        nx, nz = self.spec.layout.nx, self.spec.layout.nz
+        P = np.eye(nx)
+        P[:nz, :nz] = self.P_state
+        return P
+
+    @property
+    def terminal_set(self) -> Ellipsoid:
+        """X_f = {e : eᵀPe <= δ} in the deviation coordinates of the model (module doc)."""
+        return Ellipsoid(self.P, self.delta)
+
+    @property
+    def terminal_set_state(self) -> Ellipsoid:
+        """X_f on the steered states only."""
+        return Ellipsoid(self.P_state, self.delta)
+
+    @property
+    def A_K(self) -> np.ndarray:
+        return self.structure.A + self.structure.B @ self.K
+
+    @property
+    def horizon_certified(self) -> bool:
+        """u-NMPC: α_N > 0 at the spec's horizon (NMPC-t: the terminal ingredients hold for any N)."""
+        return bool(self.alpha > 0)
+
+    def to_dict(self) -> dict:
+        s = self.spec
+        return {"name": s.name, "scheme": s.scheme, "model": "inner-loop", "N": s.N,
+                "inner_loop": s.loop.to_dict(), "offset_free": s.offset_free,
+                "disturbance_bound": s.disturbance_bound, "kappa": s.kappa,
+                "K": self.K.tolist(), "P": self.P_state.tolist(), "P_source": self.P_source,
+                "delta": self.delta, "delta_input": self.delta_input, "delta_remainder": self.delta_remainder,
+                "binding": self.binding, "decrease_excess": self.excess,
+                "mu": self.linear.mu, "q": self.q, "rho": self.rho, "lqr_residual": self.lqr_residual,
+                "steady_box": list(self.steady_box), "remainder_box": list(self.remainder.box),
+                "N_min": self.N_min, "alpha": self.alpha, "sublevel": self.sublevel,
+                "horizon_certified": self.horizon_certified}
+
+
+# ------------------------------------------------------------------ the bounds
+def steady_state_box(vehicle: Vehicle, bound: float) -> tuple[float, float, float, float]:
+    """Ranges of the steady inner-loop outputs y_s = (22) at −d over ‖d‖ <= ``bound``:
+    T_s = ‖g e_z − d‖ ∈ [g − b, g + b]; |φ_s| <= asin(b / (g − b)) (|v_xy| <= b, T_s >= g − b);
+    |θ_s| <= atan(b / (g − b)) (|v_xy| <= b, v_z + g >= g − b)."""
+    g, b = vehicle.g, bound
+    return (g - b, g + b, math.asin(min(1.0, b / (g - b))), math.atan(b / (g - b)))
+
+
+def hessian_bounds(T_abs: float, phi: float, theta: float) -> np.ndarray:
+    """Entrywise bounds H̄_i (3, 3, 3) of |∂²a_i/∂y²| of a_0(T, φ, θ) (3) at ψ = 0 over the box
+    |T| <= T_abs, |φ| <= phi, |θ| <= theta (y = (T, φ, θ); |sin| <= sin of the bound (<= π/2),
+    |cos| <= 1):
+    a_x = T cφ sθ, a_y = −T sφ, a_z = T cφ cθ − g."""
+    sp, st = math.sin(min(phi, math.pi / 2)), math.sin(min(theta, math.pi / 2))
+    T = T_abs
+    Hx = [[0, sp * st, 1], [sp * st, T * st, T * sp], [1, T * sp, T * st]]
+    Hy = [[0, 1, 0], [1, T * sp, 0], [0, 0, 0]]
+    Hz = [[0, sp, st], [sp, T, T * sp * st], [st, T * sp * st, T]]
+    return np.array([Hx, Hy, Hz], float)
+
+
+def jacobian_change_intervals(box: tuple[float, float, float, float], g: float) -> tuple[np.ndarray, np.ndarray]:
+    """Entrywise intervals [lo, hi] (3, 3) containing J(y_s) − J(y_e) for every steady state y_s of
+    ``box`` (T_s ∈ [T_lo, T_hi], |φ_s| <= φ̄, |θ_s| <= θ̄), J = ∂a_0/∂(T, φ, θ) of (3) at ψ = 0:
+
+        J(y) = [[cφ sθ, −T sφ sθ, T cφ cθ], [−sφ, −T cφ, 0], [cφ cθ, −T sφ cθ, −T cφ sθ]],
+        J(y_e) = :func:`~thrust_nmpc.model.inner_loop.hover_jacobian` = [[0, 0, g], [0, −g, 0], [1, 0, 0]]."""
+    T_lo, T_hi, p, t = box
+    sp, st = math.sin(p), math.sin(t)
+    cpt, cp = math.cos(p) * math.cos(t), math.cos(p)
+    hi = np.array([[st, T_hi * sp * st, T_hi - g],
+                   [sp, g - T_lo * cp, 0.0],
+                   [0.0, T_hi * sp, T_hi * st]])
+    lo = np.array([[-st, -T_hi * sp * st, T_lo * cpt - g],
+                   [-sp, g - T_hi, 0.0],
+                   [cpt - 1, -T_hi * sp, -T_hi * st]])
+    return lo, hi
+
+
+def _box_vertices(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The vertices of the box lo <= E <= hi of matrices (entries with lo = hi are fixed)."""
+    free = np.flatnonzero((hi - lo).ravel() > 0)
+    if free.size > 12:
+        raise ParameterError(f"too many free entries ({free.size}) for a vertex enumeration")
+    out = np.repeat(lo.ravel()[None], 2 ** free.size, axis=0)
+    for b, idx in enumerate(free):
+        pick = (np.arange(2 ** free.size) >> b) & 1
+        out[:, idx] = np.where(pick, hi.ravel()[idx], lo.ravel()[idx])
+    return out.reshape(-1, *lo.shape)
+
+
+@dataclass(frozen=True, eq=False)
+class LinearMargin:
+    """The linear part of the decrease condition over the biased steady states, measured against
+    ℓ(e, Ke) = eᵀQ*e (module doc): ``mu`` = −max_E λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½) and
+    ``g`` (6,) with g_i = max_E ‖P^-½ A_Eᵀ P E_i‖ (E_i the i-th position/velocity unit vector), over
+    the vertices E of the box of J(y_s) − J(y_e), A_E = A_K + Σ_n W_n E N_n.  Both are convex in E,
+    so their vertex maxima bound the whole box.  At d = 0, μ = κ − 1 exactly."""
+
+    mu: float
+    g: np.ndarray
+    vertices: int
+
+
+def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
+                  steady_box: tuple[float, float, float, float], g: float) -> LinearMargin:
+    Lq = np.linalg.inv(np.linalg.cholesky(Q_star))           # Q*^-½ (a congruence: same λmax sign)
+    Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
+    N = st.Mz + st.Ms @ K
+    A_K = st.A + st.B @ K
+    lo, hi = jacobian_change_intervals(steady_box, g)
+    worst, gmax = -np.inf, np.zeros(6)
+    V = _box_vertices(lo, hi)
+    for E in V:
+        A_E = A_K + np.einsum("nij,jk,nkl->il", st.W, E, N)
+        worst = max(worst, eig_max(Lq @ (A_E.T @ P @ A_E - P + Q_star) @ Lq.T))
+        G = (P @ A_E)[:6]                                     # rows E_iᵀ P A_E, i = p, v
+        gmax = np.maximum(gmax, np.linalg.norm(G @ Pmh, axis=1))
+    return LinearMargin(float(-worst), gmax, len(V))
+
+
+def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
+                    steady_box: tuple[float, float, float, float]) -> RemainderBound:
+    """The bounds of the second-order remainder φ₂ on X_f = {eᵀPe <= δ} for every steady state of
+    ``steady_box`` (module doc, point 3 (ii); the proof is in ``docs/flight-certificates.md``).
+
+    At node n the inner-loop outputs deviate by Δy_n = N_n e, N_n = Mz_n + Ms_n K, and
+    φ₂(e) = Σ_n W_n r_n, r_n = a_0(y_s + Δy_n) − a_0(y_s) − J(y_s)Δy_n.  Taylor's theorem with
+    Lagrange remainder, component by component, on the segment [y_s, y_s + Δy_n] inside the box
+    B(δ) of outputs (|Δy_n,j| <= β_n,j √δ, β_n,j = sqrt(N_n,j P⁻¹ N_n,jᵀ), the support function of
+    X_f): |r_n,i| <= ½ |Δy_n|ᵀ H̄_i |Δy_n|; with |Δy_n,j| <= β'_n,j sqrt(eᵀQ*e),
+    β'_n,j = sqrt(N_n,j Q*⁻¹ N_n,jᵀ): |r_n,i| <= ½ β'_nᵀ H̄_i β'_n · eᵀQ*e.  φ₂ = (Σ_n c_n r_n,
+    Σ_n b_n r_n, 0) with c_n, b_n >= 0, so |φ₂,i| <= ½ γ_i eᵀQ*e componentwise.
+
+    Returns γ (6,) in ``gamma``, Γ₂ = max over the 64 sign vertices σ of ‖σ∘γ/2‖²_P (the largest
+    φ₂ᵀPφ₂/(eᵀQ*e)² on the box: a convex function) in ``Gamma2``, and the box."""
+    Pinv = np.linalg.inv(P)
+    Qinv = np.linalg.inv(Q_star)
+    N = st.Mz + st.Ms @ K                                     # (M, 3, nz)
+    beta = np.sqrt(np.einsum("nij,jk,nik->ni", N, Pinv, N))    # (M, 3)
+    beta_q = np.sqrt(np.einsum("nij,jk,nik->ni", N, Qinv, N))  # (M, 3)
+    r = math.sqrt(delta)
+    T_lo, T_hi, p_s, t_s = steady_box
+    bT, bp, bt = beta.max(axis=0)
+    box = (T_lo - bT * r, T_hi + bT * r, p_s + bp * r, t_s + bt * r)
+    H = hessian_bounds(max(abs(box[0]), abs(box[1])), box[2], box[3])
+    h = np.einsum("nj,ijk,nk->ni", beta_q, H, beta_q)         # (M, 3)
+    c = st.W[:, 0, 0]                                         # position weights c_n
+    b = st.W[:, 3, 0]                                         # velocity weights b_n
+    gamma = np.r_[c @ h, b @ h]                               # (6,)
+    signs = _box_vertices(-np.ones(6), np.ones(6))
+    Pe = P[:6, :6]
+    half = 0.5 * signs * gamma
+    Gamma2 = float(np.einsum("vi,ij,vj->v", half, Pe, half).max())
+    return RemainderBound(float(delta), gamma, Gamma2, tuple(float(v) for v in box))
+
+
+def decrease_excess(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
+                    steady_box, lin: LinearMargin) -> float:
+    """Upper bound of (F(e⁺) − F(e) + ℓ(e, Ke)) / ℓ(e, Ke) over X_f = {eᵀPe <= δ} and the biased
+    steady states: −μ + √δ Σ_i γ_i g_i + λmax(P^-½ Q* P^-½) δ Γ₂ (<= 0: the decrease holds)."""
+    rem = remainder_bound(delta, st, K, P, Q_star, steady_box)
+    Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
+    lam_l = eig_max(Pmh @ Q_star @ Pmh)
+    return float(-lin.mu + math.sqrt(delta) * float(rem.gamma @ lin.g) + lam_l * delta * rem.Gamma2)
+
+
+def _largest_level(ok, hi: float, iters: int = 60) -> float:
+    """Largest δ in (0, hi] with ok(δ), ok true below a threshold and false above; 0 if none
+    above 1e-16 hi.  Bisection after a decade search."""
+    if ok(hi):
+        return hi
+    lo = hi
+    while not ok(lo):
+        hi, lo = lo, lo / 10
+        if lo < 1e-16 * hi:
+            return 0.0
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def input_margins(spec: FlightSpec, steady_box) -> np.ndarray:
+    """Distance of the target set-points s_s = y_s / k to the bounds of U (4), the worst over the
+    steady states of ``steady_box``: (thrust, roll, pitch)."""
+    veh, k = spec.vehicle, spec.loop.gains
+    T_lo, T_hi, p, t = steady_box
+    lo, up = veh.u_lower, veh.u_upper
+    return np.array([min(T_lo / k[0] - lo[0], up[0] - T_hi / k[0]),
+                     min(up[1] - p / k[1], p / k[1] - lo[1]) if lo[1] < 0 else up[1] - p / k[1],
+                     min(up[2] - t / k[2], t / k[2] - lo[2]) if lo[2] < 0 else up[2] - t / k[2]])
+
+
+def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
+    """Compute the terminal ingredients and the u-NMPC horizon certificate of ``spec`` (module doc).
+    Raises :class:`CertificateError` when no positive level exists (e.g. a bias bound so large that
+    the Jacobian's change alone exceeds the margin κ)."""
+    veh, lay = spec.vehicle, spec.layout
+    st = linear_structure(spec.loop, Layout(thrust=lay.thrust, disturbance=False), veh.dt, veh.g)
+    A, B, Q, R = st.A, st.B, spec.Q_state, spec.R
+    try:
+        P_lqr = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise CertificateError(f"{spec.name}: the LQR Riccati equation has no stabilising solution: {exc}") from None
+    P_lqr = 0.5 * (P_lqr + P_lqr.T)
+    K = -np.linalg.solve(R + B.T @ P_lqr @ B, B.T @ P_lqr @ A)
+    A_K = A + B @ K
+    Q_star = Q + K.T @ R @ K
+    residual = float(np.max(np.abs(A_K.T @ P_lqr @ A_K - P_lqr + Q_star)))
+    P = spec.kappa * P_lqr
+    Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
+    q = eig_min(Pmh @ Q_star @ Pmh)
+    box_s = steady_state_box(veh, spec.disturbance_bound)
+    margins = input_margins(spec, box_s)
+    if np.any(margins <= 0):
+        raise CertificateError(f"{spec.name}: the target set-points of the biases ‖d‖ <= {spec.disturbance_bound:g} "
+                               f"reach the bounds of U (margins {margins.tolist()}); lower disturbance_bound")
+    Pinv = np.linalg.inv(P)
+    delta_in = float(np.min(margins**2 / np.einsum("ij,jk,ik->i", K, Pinv, K)))
+    lin = linear_margin(st, K, P, Q_star, box_s, veh.g)
+    if not lin.mu > 0:
+        raise CertificateError(
+            f"{spec.name}: over the steady states of the biases ‖d‖ <= {spec.disturbance_bound:g} the linear part "
+            f"of the decrease condition fails (μ = {lin.mu:.4g} <= 0); raise kappa or lower disturbance_bound")
+    excess = lambda dl: decrease_excess(dl, st, K, P, Q_star, box_s, lin)  # noqa: E731
+    delta_rem = _largest_level(lambda dl: excess(dl) <= -1e-9, max(delta_in, 1e-12) * 1e3)
+    delta = min(delta_in, delta_rem)
+    if not delta > 0:
+        raise CertificateError(f"{spec.name}: no positive terminal level satisfies the remainder condition")
+    binding = "inputs" if delta_in <= delta_rem else "remainder"
+    rem = remainder_bound(delta, st, K, P, Q_star, box_s)
+    excess_at = excess(delta)
+    rho = 1.0 - q
+    # u-NMPC: γ_k on X_f (module doc, point 4)
+    Lq = np.linalg.inv(np.linalg.cholesky(Q))
+    lam_PQ = eig_max(Lq @ P @ Lq.T)
+    lam_l = eig_max(Pmh @ Q_star @ Pmh)
+    k = np.arange(1, max(gamma_horizon, spec.N) + 1)
+    gam = lam_PQ * np.minimum(1.0, lam_l * (1 - rho**k) / (1 - rho))
+    gam[0] = 1.0
+    N_min = smallest_horizon(lambda n: gam[:n], N_max=len(gam))
+    alpha = alpha_lp(gam[:spec.N]) if spec.N >= 2 else float("nan")
+    return FlightDesign(spec=spec, structure=st, K=K, P_lqr=P_lqr, Q_star=Q_star, q=float(q), linear=lin,
+                        delta=float(delta), delta_input=delta_in, delta_remainder=float(delta_rem), binding=binding,
+                        remainder=rem, excess=excess_at, steady_box=box_s, rho=float(rho), lqr_residual=residual, gammas=gam,
+                        N_min=N_min, alpha=float(alpha), sublevel=float(delta / lam_PQ))
+
+
+def flight_verdict(d: FlightDesign, audit=None, N: int | None = None) -> tuple[bool, str]:
+    """(certified, text): NMPC-t is certified by the terminal ingredients (for any N); u-NMPC when
+    α_N > 0 at the horizon N (default the spec's); a failed audit withdraws either."""
+    s = d.spec
+    N = s.N if N is None else N
+    if s.scheme == "nmpc-t":
+        ok, text = True, (f"CERTIFIED (quasi-infinite horizon: F(e⁺) − F(e) + ℓ <= 0 on X_f, δ = {d.delta:.4g}, "
+                          f"‖d‖ <= {s.disturbance_bound:g})")
+    else:
+        alpha = alpha_lp(d.gammas[:N]) if N >= 2 and N <= len(d.gammas) else float("nan")
+        ok = bool(alpha > 0)
+        text = (f"CERTIFIED (relaxed DP: α_{N} = {alpha:.3g} > 0, for V_N <= {d.sublevel:.3g})" if ok else
+                f"NOT CERTIFIED by relaxed DP: N = {N} < N_min = {d.N_min} (α_N = {alpha:.3g})")
+    if audit is not None and not audit.passed:
+        ok, text = False, text + "; AUDIT FAILED"
+    return ok, text
+
+
+def alpha_at(d: FlightDesign, N: int) -> tuple[float, float]:
+    """α_N of the u-NMPC bound by the LP and by the closed form."""
+    g = d.gammas[:N]
+    return alpha_lp(g), alpha_closed_form(g)
+
+
+def certify_spec(spec):
+    """The certificate of either kind of spec: Propositions 1-4 (:func:`~.design.certify`) for a
+    :class:`~.design.ControllerSpec`, :func:`certify_flight` for a :class:`FlightSpec`."""
+    if isinstance(spec, FlightSpec):
+        return certify_flight(spec)
+    return certify(spec)

@@ -1,0 +1,141 @@
+"""The inner-loop-aware prediction model (issue 10): model (1)'s translational dynamics driven
+through first-order roll, pitch (and thrust) lags, optionally with a constant acceleration bias
+for offset-free control.  The equations are :mod:`thrust_nmpc.model.inner_loop`, written once
+for numpy and Pyomo; this class puts them behind :class:`~.prediction.PredictionModel`, so every
+solve path handles it unchanged.
+
+* **State** (``state_names``): x = [x, y, z, vx, vy, vz, φ, θ, (T), (d_x, d_y, d_z)]: the
+  position and velocity the user measures, the inner loop's actual roll, pitch (and thrust), and
+  the bias d (offset-free designs, d⁺ = d in the prediction).  The **inputs** are the set-points
+  [T_c, φ_c, θ_c] sent to the inner loop, bounded by U (4).
+* **Costs** (8)-(9) and the terminal set (33) measure the deviation from the **target**
+  (:func:`~thrust_nmpc.model.inner_loop.deviation_terms`): the steady state at the origin that
+  holds the vehicle against the bias d of the state, (p, v) = 0, lag states y_s = (22)(−d) and
+  set-points s_s = y_s / k — the target shift of offset-free MPC (Pannocchia & Rawlings 2003;
+  Maeder, Borrelli & Morari 2009).  Position and velocity deviations are taken in the yaw frame
+  (rotated by −ψ), where the dynamics do not depend on ψ, so that the certificate of
+  :mod:`thrust_nmpc.certificates.flight`, computed at ψ = 0, holds for every ψ.  The targets at
+  stage i use the stage's own bias state, so every cost term stays stage-wise (fatrop).
+* **Local controller** (warm-start completion, cold start, ``local`` policy): s = s_s + K e, the
+  design's LQR gain on the yaw-frame deviation.
+* **Measurements**: ``make_step`` takes [x, y, z, vx, vy, vz] (the attitude is then reconstructed
+  from the controller's own set-points through the lag model), or the same followed by the
+  measured [φ, θ] (8 values) or [φ, θ, T] (9, with a thrust state); the estimator of
+  :mod:`.estimator` builds the rest of the state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..certificates.flight import FlightDesign
+from ..model.inner_loop import (Discretisation, InnerLoop, Layout, deviation_array, deviation_terms, node_accelerations,
+                                step_array, step_from_accelerations, target_state)
+from ..model.vehicle import Vehicle
+from .prediction import PredictionModel
+
+
+class InnerLoopModel(PredictionModel):
+    """The inner-loop-aware model (module doc).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    loop : InnerLoop
+    layout : Layout
+        Thrust state and bias states.
+    K : array (3, nz)
+        The local controller's gain on the yaw-frame deviation of the steered states.
+    """
+
+    name = "inner-loop"
+
+    def __init__(self, vehicle: Vehicle, loop: InnerLoop, layout: Layout, K: np.ndarray):
+        self.vehicle, self.loop, self.layout = vehicle, loop, layout
+        self.K = np.asarray(K, float)
+        if self.K.shape != (3, layout.nz):
+            raise ValueError(f"K has shape {self.K.shape}; expected (3, {layout.nz})")
+        self.disc = Discretisation.of(loop, vehicle.dt, layout)
+        self.nx = layout.nx
+        self.state_names = layout.state_names
+        self.measurement_sizes = (6, 8, 9) if layout.thrust else (6, 8)
+
+    @classmethod
+    def from_design(cls, design: FlightDesign) -> "InnerLoopModel":
+        s = design.spec
+        return cls(s.vehicle, s.loop, s.layout, design.K)
+
+    # ---------------------------------------------------------------- equilibrium and targets
+    @property
+    def x_e(self) -> np.ndarray:
+        """Hover without bias: (p, v) = 0, level attitude, thrust g."""
+        return target_state(np.zeros(3), 0.0, self.loop, self.layout, self.vehicle.g)
+
+    @property
+    def u_e(self) -> np.ndarray:
+        """The hover set-points (g / k_T, 0, 0)."""
+        return np.array([self.vehicle.g / self.loop.gain_thrust, 0.0, 0.0])
+
+    def target(self, x, psi) -> tuple[np.ndarray, np.ndarray]:
+        """(x_s, s_s): the target state and set-points of the state's bias (module doc)."""
+        x = np.asarray(x, float)
+        d = x[self.layout.i_disturbance] if self.layout.disturbance else np.zeros(3)
+        _, s_s = deviation_array(x, psi, self.loop, self.layout, self.vehicle.g)
+        return target_state(d, psi, self.loop, self.layout, self.vehicle.g), s_s
+
+    # ---------------------------------------------------------------- numpy
+    def step(self, x, u, psi) -> np.ndarray:
+        return step_array(x, u, psi, self.loop, self.layout, self.disc, self.vehicle.g)
+
+    def deviation(self, x, psi) -> np.ndarray:
+        return deviation_array(x, psi, self.loop, self.layout, self.vehicle.g)[0]
+
+    def input_deviation(self, x, u, psi) -> np.ndarray:
+        return np.asarray(u, float) - deviation_array(x, psi, self.loop, self.layout, self.vehicle.g)[1]
+
+    def local_input(self, x, psi) -> np.ndarray:
+        e, s_s = deviation_array(x, psi, self.loop, self.layout, self.vehicle.g)
+        return s_s + e[..., :self.layout.nz] @ self.K.T
+
+    # ---------------------------------------------------------------- Pyomo
+    def _pyomo_functions(self):
+        import pyomo.environ as pyo
+        return dict(sqrt=pyo.sqrt, asin=pyo.asin, atan=pyo.atan, sin=pyo.sin, cos=pyo.cos)
+
+    def pyomo_dynamics(self, m) -> None:
+        import pyomo.environ as pyo
+        lay, loop, disc, g = self.layout, self.loop, self.disc, self.vehicle.g
+        m.Nodes = pyo.RangeSet(0, len(disc.t) - 1)
+        m.A3 = pyo.RangeSet(0, 2)
+
+        def xs(m_, i):
+            return [m_.x[i, j] for j in range(lay.nx)]
+
+        def us(m_, i):
+            return [m_.u[i, l] for l in range(3)]
+        m.acc = pyo.Expression(m.Iu, m.Nodes, m.A3, rule=lambda m_, i, n, q: node_accelerations(
+            xs(m_, i), us(m_, i), m_.psi, loop, lay, disc, g, sin=pyo.sin, cos=pyo.cos)[n][q])
+        nxt = {}
+
+        def rule(m_, i, j):
+            if i not in nxt:
+                acc = [[m_.acc[i, n, q] for q in range(3)] for n in range(len(disc.t))]
+                nxt[i] = step_from_accelerations(xs(m_, i), us(m_, i), acc, loop, lay, disc)
+            return m_.x[i + 1, j] == nxt[i][j]
+        m.dynamics = pyo.Constraint(m.Iu, m.J, rule=rule)
+
+    def _pyomo_targets(self, m, i):
+        if not hasattr(m, "_flight_targets"):
+            m._flight_targets = {}
+        if i not in m._flight_targets:
+            e, s_s = deviation_terms([m.x[i, j] for j in range(self.nx)], m.psi, self.loop, self.layout,
+                                     self.vehicle.g, **self._pyomo_functions())
+            m._flight_targets[i] = (e, s_s)
+        return m._flight_targets[i]
+
+    def pyomo_state_deviation(self, m, i: int) -> list:
+        return self._pyomo_targets(m, i)[0]
+
+    def pyomo_input_deviation(self, m, i: int) -> list:
+        s_s = self._pyomo_targets(m, i)[1]
+        return [m.u[i, l] - s_s[l] for l in range(3)]
