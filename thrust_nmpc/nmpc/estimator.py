@@ -30,11 +30,13 @@ key                   default  meaning
 ====================  =======  ===============================================================
 position_std          0.002    measurement noise of the position [m]
 velocity_std          0.03     measurement noise of the velocity [m/s]
-acceleration_std      0.03     process noise: unmodelled acceleration [m/s²]
-disturbance_std       0.01     random walk of the bias per sample [m/s²] (speed of the estimate)
+acceleration_std      0.2      process noise: unmodelled acceleration [m/s²]
+disturbance_std       0.05     random walk of the bias per sample [m/s²] (speed of the estimate)
 
-The defaults were tuned on the experiment plant (noise 1 mm, 1 cm/s; ``docs/flight.md``): larger
-process noise follows the bias faster but passes more measurement noise to the set-points.
+The defaults were tuned on the experiment plant (lags 0.08-0.2 s, noise 1 mm, 1 cm/s, thrust and
+wind mismatch; ``docs/flight.md``): larger process noise follows the bias faster but passes more
+measurement noise to the set-points; a bias that moves much faster than the acceleration noise
+lets the lag mismatch ring through the integral action.
 ====================  =======  ===============================================================
 """
 
@@ -48,8 +50,8 @@ import scipy.linalg
 from ..errors import ParameterError
 from .inner_loop_model import InnerLoopModel
 
-ESTIMATOR_DEFAULTS = {"position_std": 0.002, "velocity_std": 0.03, "acceleration_std": 0.03,
-                      "disturbance_std": 0.01}
+ESTIMATOR_DEFAULTS = {"position_std": 0.002, "velocity_std": 0.03, "acceleration_std": 0.2,
+                      "disturbance_std": 0.05}
 
 
 def estimator_settings(data: dict | None) -> dict:

@@ -1,0 +1,296 @@
+"""Issue 10: the inner-loop-aware model, its certificate, the estimator, and short closed loops
+(convergence, no offset with offset-free control, an offset without it, inputs in U)."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from thrust_nmpc.certificates.flight import (FlightSpec, certify_flight, jacobian_change_intervals, remainder_bound,
+                                             steady_state_box)
+from thrust_nmpc.certificates.flight_audit import audit_flight_design
+from thrust_nmpc.errors import CertificateError, ParameterError
+from thrust_nmpc.io import load_scenario, load_spec, scenario_path
+from thrust_nmpc.io.designs import spec_from_dict
+from thrust_nmpc.model.dynamics import acceleration, step
+from thrust_nmpc.model.inner_loop import (Discretisation, InnerLoop, Layout, from_yaw_frame, linear_structure,
+                                          step_array, target_state)
+from thrust_nmpc.nmpc.controller import Controller
+from thrust_nmpc.nmpc.estimator import StateEstimator
+from thrust_nmpc.nmpc.inner_loop_model import InnerLoopModel
+from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
+from thrust_nmpc.simulation.plant import PlantSettings
+
+LAYOUTS = [Layout(thrust=t, disturbance=d) for t in (False, True) for d in (False, True)]
+
+
+@pytest.fixture(scope="module")
+def designs():
+    return {k: load_scenario(scenario_path(k))[0] for k in ("experiment-nmpc-t", "experiment-u-nmpc")}
+
+
+def _random_state(rng, lay, g):
+    x = np.r_[rng.normal(0, 0.3, 6), rng.uniform(-0.15, 0.15, 2)]
+    if lay.thrust:
+        x = np.r_[x, rng.uniform(8, 12)]
+    if lay.disturbance:
+        x = np.r_[x, rng.normal(0, 0.3, 3)]
+    return x
+
+
+# ---------------------------------------------------------------- the model's equations
+@pytest.mark.parametrize("lay", LAYOUTS)
+def test_instant_inner_loop_is_model_1(vehicle, lay):
+    """τ = 0 and gains 1: the inner-loop model's (p, v) step is (1) exactly (plus Δt²/2 d, Δt d)."""
+    loop = InnerLoop(tau_roll=0, tau_pitch=0, tau_thrust=0)
+    disc = Discretisation.of(loop, vehicle.dt, lay)
+    rng = np.random.default_rng(1)
+    X = np.stack([_random_state(rng, lay, vehicle.g) for _ in range(50)])
+    U = rng.uniform([5, -0.17, -0.17], [15, 0.17, 0.17], (50, 3))
+    psi = rng.uniform(-np.pi, np.pi, 50)
+    Xp = step_array(X, U, psi, loop, lay, disc, vehicle.g)
+    ref = step(X[:, :6], U, psi, vehicle)
+    if lay.disturbance:
+        d = X[:, lay.i_disturbance]
+        ref = ref + np.c_[vehicle.dt**2 / 2 * d, vehicle.dt * d]
+        np.testing.assert_array_equal(Xp[:, lay.i_disturbance], d)
+    np.testing.assert_allclose(Xp[:, :6], ref, atol=1e-13)
+
+
+def test_quadrature_weights_and_structure(vehicle):
+    """Σ b_n = Δt, Σ c_n = Δt²/2, exact for a(t) quadratic in t; the matrix form of the
+    certificates (A0, B0, W_n, Mz_n, Ms_n) is the numpy step, and (A, B) its Jacobian at hover."""
+    loop = InnerLoop(substeps=3)
+    lay = Layout(thrust=True)
+    disc = Discretisation.of(loop, vehicle.dt, lay)
+    dt = vehicle.dt
+    assert disc.b.sum() == pytest.approx(dt) and disc.c.sum() == pytest.approx(dt**2 / 2)
+    a = lambda t: 1 + 3 * t - 7 * t**2  # noqa: E731
+    assert disc.b @ a(disc.t) == pytest.approx(dt + 1.5 * dt**2 - 7 / 3 * dt**3)
+    assert disc.c @ a(disc.t) == pytest.approx(dt**2 / 2 + dt**3 / 2 - 7 / 12 * dt**4)   # ∫ (Δt − t) a(t) dt
+    S = linear_structure(loop, lay, dt, vehicle.g)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        z, s = _random_state(rng, lay, vehicle.g), rng.uniform([8, -0.17, -0.17], [12, 0.17, 0.17])
+        acc = [np.array(acceleration(*(S.Mz[n] @ z + S.Ms[n] @ s), 0.0, vehicle.g)) for n in range(len(disc.t))]
+        lin = S.A0 @ z + S.B0 @ s + sum(S.W[n] @ acc[n] for n in range(len(acc)))
+        np.testing.assert_allclose(step_array(z, s, 0.0, loop, lay, disc, vehicle.g), lin, atol=1e-12)
+    ze, se = target_state(None, 0.0, loop, lay, vehicle.g), np.array([vehicle.g, 0, 0])
+    h = 1e-6
+    J = np.stack([(step_array(ze + h * e, se, 0.0, loop, lay, disc, vehicle.g)
+                   - step_array(ze - h * e, se, 0.0, loop, lay, disc, vehicle.g)) / (2 * h) for e in np.eye(9)], 1)
+    np.testing.assert_allclose(J, S.A, atol=1e-7)
+
+
+@settings(max_examples=40, deadline=None)
+@given(d=st.lists(st.floats(-0.4, 0.4), min_size=3, max_size=3), psi=st.floats(-np.pi, np.pi),
+       kr=st.floats(0.8, 1.2), kt=st.floats(0.9, 1.1))
+def test_target_is_a_steady_state(d, psi, kr, kt):
+    """The target (x_s, s_s) of a bias d (the map (22) at −d, divided by the gains) is a fixed
+    point of the model: a_ψ(y_s) + d = 0."""
+    from thrust_nmpc.model.vehicle import Vehicle
+    veh = Vehicle()
+    loop = InnerLoop(gain_roll=kr, gain_pitch=kr, gain_thrust=kt)
+    model = InnerLoopModel(veh, loop, Layout(True, True), np.zeros((3, 9)))
+    x = target_state(d, psi, loop, model.layout, veh.g)
+    xs, s_s = model.target(x, psi)
+    np.testing.assert_allclose(xs, x)
+    np.testing.assert_allclose(model.step(x, s_s, psi), x, atol=1e-12)
+    np.testing.assert_allclose(model.deviation(x, psi), 0, atol=1e-12)
+    np.testing.assert_allclose(model.local_input(x, psi), s_s, atol=1e-12)
+
+
+def test_yaw_equivariance(designs):
+    """The dynamics in the yaw frame do not depend on ψ: rotating (p, v, d) by ψ and predicting at
+    yaw ψ gives the rotated prediction at ψ = 0, the same deviation and the same local input."""
+    model = InnerLoopModel.from_design(designs["experiment-nmpc-t"].design)
+    rng = np.random.default_rng(5)
+    for psi in rng.uniform(-np.pi, np.pi, 5):
+        x0 = _random_state(rng, model.layout, 9.81)
+        xr = from_yaw_frame(x0, psi)
+        d0 = x0[9:12]
+        xr[9:12] = [np.cos(psi) * d0[0] - np.sin(psi) * d0[1], np.sin(psi) * d0[0] + np.cos(psi) * d0[1], d0[2]]
+        u = rng.uniform([8, -0.17, -0.17], [12, 0.17, 0.17])
+        np.testing.assert_allclose(model.deviation(xr, psi), model.deviation(x0, 0.0), atol=1e-12)
+        np.testing.assert_allclose(model.local_input(xr, psi), model.local_input(x0, 0.0), atol=1e-12)
+        np.testing.assert_allclose(model.deviation(model.step(xr, u, psi), psi),
+                                   model.deviation(model.step(x0, u, 0.0), 0.0), atol=1e-12)
+
+
+def test_pyomo_model_is_the_numpy_model(designs):
+    """The Pyomo dynamics and costs of the inner-loop model equal the numpy ones on a rollout."""
+    import pyomo.environ as pyo
+    from thrust_nmpc.model.costs import stage_cost, terminal_cost
+    from thrust_nmpc.nmpc.problem import NMPCProblem
+    from thrust_nmpc.nmpc.pyomo_model import build_model, warm_start
+    d = designs["experiment-nmpc-t"].design
+    pr = NMPCProblem(d)
+    model = pr.model
+    x0 = np.r_[0.05, 0.15, -0.1, 0.1, -0.2, 0.05, 0.03, -0.02, 10.0, 0.1, -0.2, 0.15]
+    psi = 0.6
+    X, U = model.rollout(x0, psi, pr.N)
+    m = build_model(pr, x0, psi)
+    warm_start(m, X, U)
+    res = [abs(pyo.value(c.body) - pyo.value(c.upper)) for c in m.dynamics.values()]
+    assert max(res) < 1e-12
+    E = model.deviation(X, psi)
+    Eu = model.input_deviation(X[:-1], U, psi)
+    cost = sum(stage_cost(E[i], Eu[i], pr.Q, pr.R, np.zeros(3)) for i in range(pr.N)) + terminal_cost(E[-1], pr.P)
+    assert pyo.value(m.cost) == pytest.approx(cost, rel=1e-12)
+
+
+# ---------------------------------------------------------------- the certificate
+def test_flight_certificates(designs):
+    """Numbers of the packaged flight designs (docs/flight-certificates.md) and their audit."""
+    dt = designs["experiment-nmpc-t"].design
+    du = designs["experiment-u-nmpc"].design
+    assert dt.binding == "remainder" and 5e-4 < dt.delta < 1e-3 and dt.delta < dt.delta_input
+    assert dt.excess < 0 and dt.linear.vertices == 256 and dt.linear.mu == pytest.approx(0.4989, abs=1e-3)
+    assert du.N_min == 24 and du.alpha > 0 and du.gammas[0] == 1.0
+    assert du.horizon_certified and not dt.horizon_certified        # NMPC-t needs none: its X_f does it
+    for d in (dt, du):
+        rep = audit_flight_design(d, n_states=300, n_psi=3, n_bias=3)
+        assert rep.passed, rep.to_dict()
+    # without the bias range the linear margin is exactly κ − 1
+    nominal = certify_flight(dt.spec.replace(offset_free=False))
+    assert nominal.linear.mu == pytest.approx(dt.spec.kappa - 1, rel=1e-9) and nominal.delta > dt.delta
+
+
+def test_remainder_bound_dominates_the_sampled_remainder(designs):
+    """|φ₂,i(e)| <= ½ γ_i ℓ(e, Ke) at sampled states of X_f at hover (the proof's componentwise bound)."""
+    from thrust_nmpc.certificates.ellipsoid import Ellipsoid
+    d = designs["experiment-nmpc-t"].design
+    S, K, P = d.structure, d.K, d.P_state
+    rem = remainder_bound(d.delta, S, K, P, d.Q_star, steady_state_box(d.spec.vehicle, 0.0))
+    e = Ellipsoid(P, d.delta).sample_boundary(2000, np.random.default_rng(0))
+    loop, lay = d.spec.loop, Layout(thrust=True)
+    disc = Discretisation.of(loop, 0.1, lay)
+    ze = target_state(None, 0.0, loop, lay, 9.81)
+    z = ze + e
+    s = np.array([9.81, 0, 0]) + e @ K.T
+    phi = step_array(z, s, 0.0, loop, lay, disc, 9.81) - ze - e @ (S.A + S.B @ K).T
+    ell = np.einsum("ni,ij,nj->n", e, d.Q_star, e)
+    assert np.all(np.abs(phi[:, :6]) <= 0.5 * rem.gamma * ell[:, None] + 1e-15)
+    assert np.abs(phi[:, 6:]).max() < 1e-14          # the lags are exact: no remainder there
+
+
+def test_jacobian_intervals_contain_the_biased_jacobians():
+    box = steady_state_box(__import__("thrust_nmpc").Vehicle(), 0.35)
+    lo, hi = jacobian_change_intervals(box, 9.81)
+    rng = np.random.default_rng(0)
+    for T, p, t in zip(rng.uniform(box[0], box[1], 200), rng.uniform(-box[2], box[2], 200), rng.uniform(-box[3], box[3], 200)):
+        h = 1e-6
+        J = np.stack([(np.array(acceleration(*(np.r_[T, p, t] + h * e), 0.0, 9.81))
+                       - np.array(acceleration(*(np.r_[T, p, t] - h * e), 0.0, 9.81))) / (2 * h) for e in np.eye(3)], 1)
+        D = J - np.array([[0, 0, 9.81], [0, -9.81, 0], [1, 0, 0]])
+        assert np.all(D >= lo - 1e-8) and np.all(D <= hi + 1e-8)
+
+
+def test_flight_spec_errors(vehicle):
+    loop = InnerLoop()
+    with pytest.raises(ParameterError, match="kappa=1.0 must be a number > 1"):
+        FlightSpec("nmpc-t", vehicle, loop, 1.0, 0.1, 8, kappa=1.0)
+    with pytest.raises(ParameterError, match="Q must be a scalar, 9 diagonal entries"):
+        FlightSpec("nmpc-t", vehicle, loop, [1, 2], 0.1, 8)
+    with pytest.raises(CertificateError, match="linear part of the decrease condition fails"):
+        certify_flight(FlightSpec("nmpc-t", vehicle, loop, 1.0, 0.1, 8, kappa=1.1, disturbance_bound=1.0))
+    with pytest.raises(ParameterError, match=r"inner_loop\] keys \['tau_yaw'\]"):
+        spec_from_dict({"scheme": "nmpc-t", "model": "inner-loop", "vehicle": "crazyflie2", "Q": 1.0, "R": 0.1,
+                        "N": 8, "inner_loop": {"tau_yaw": 0.1}})
+    with pytest.raises(ParameterError, match="inner_loop.tau_roll=-0.1 must be >= 0"):
+        spec_from_dict({"scheme": "nmpc-t", "model": "inner-loop", "vehicle": "crazyflie2", "Q": 1.0, "R": 0.1,
+                        "N": 8, "inner_loop": {"tau_roll": -0.1}})
+    with pytest.raises(ParameterError, match="model='quadrotor' is not one of"):
+        spec_from_dict({"model": "quadrotor"})
+    with pytest.raises(ParameterError, match="unknown keys \\['M'\\]"):
+        spec_from_dict({"scheme": "nmpc-t", "model": "inner-loop", "vehicle": "crazyflie2", "Q": 1.0, "R": 0.1,
+                        "N": 8, "M": 20})
+
+
+def test_vehicle_inner_loop_and_overrides():
+    s = load_spec("flight_nmpc_t")
+    assert s.loop == InnerLoop(tau_roll=0.13, tau_pitch=0.13, tau_thrust=0.1)
+    s2 = spec_from_dict({"scheme": "u-nmpc", "model": "inner-loop", "vehicle": "crazyflie2", "Q": 1.0, "R": 0.01,
+                         "N": 10, "inner_loop": {"tau_roll": 0.2, "tau_thrust": 0.0}})
+    assert s2.loop.tau_roll == 0.2 and s2.loop.tau_pitch == 0.13 and s2.layout.nz == 8 and s2.layout.nx == 11
+
+
+def test_certify_cli_on_a_flight_design_loads_no_pyomo(root):
+    import subprocess
+    import sys
+    code = ("import sys\nfrom thrust_nmpc.cli import main\n"
+            "rc = main(['certify', '--samples', '60', '--psi', '2', 'flight_u_nmpc'])\n"
+            "bad = [m for m in sys.modules if m.startswith(('pyomo', 'cyipopt', 'casadi'))]\n"
+            "assert rc == 0 and not bad, (rc, bad[:5])\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "N_min = 24" in r.stdout and "CERTIFIED (relaxed DP" in r.stdout
+
+
+# ---------------------------------------------------------------- the estimator and the controller
+def test_estimator_finds_the_bias_on_its_own_model(designs):
+    """Measurements from the model itself with a constant bias: the estimate converges to it; a
+    measured attitude replaces the reconstructed one."""
+    model = InnerLoopModel.from_design(designs["experiment-nmpc-t"].design)
+    est = StateEstimator(model)
+    d_true = np.array([0.2, -0.3, -0.29])
+    x = model.x_e.copy()
+    x[9:12] = d_true
+    u = model.target(x, 0.3)[1]
+    rng = np.random.default_rng(0)
+    for k in range(80):
+        est.update(x[:6], 0.3, u)
+        u_k = u + rng.normal(0, 0.01, 3)
+        x = model.step(x, u_k, 0.3)
+        u = u_k
+    xh = est.update(x[:6], 0.3, u)
+    np.testing.assert_allclose(xh[9:12], d_true, atol=2e-3)
+    xm = est.update(np.r_[x[:6], 0.05, -0.04], 0.3, u)
+    assert tuple(xm[6:8]) == (0.05, -0.04)
+
+
+def test_controller_from_file_is_the_flight_controller(designs):
+    c = Controller.from_file("experiment-u-nmpc", mode="rebuild")
+    assert isinstance(c.model, InnerLoopModel) and c.model.nx == 12 and c.nx == 6
+    assert c.settings.delay_steps == 1 and c.pending[0].tolist() == [9.81, 0.0, 0.0]
+    u = c.make_step([0, 0.15, -0.1, 0, 0, 0], 0.0)
+    assert c.last.action == "mpc" and c.vehicle.contains_input(u)
+    assert c.last.x_solved.shape == (12,) and c.last.x_plan.shape == (25, 12)
+    c.make_step([0, 0.15, -0.1, 0, 0, 0, 0.01, 0.0, 9.81], 0.0)
+    with pytest.raises(ParameterError, match=r"lengths \(6, 8, 9\)"):
+        c.make_step([0, 0.15, -0.1, 0, 0], 0.0)
+    c.reset()
+    assert c.estimator.x is None and c.last is None
+    with pytest.raises(ParameterError, match="measures its whole state"):
+        Controller.from_file("scenario1", estimator={"disturbance_std": 0.1})
+
+
+# ---------------------------------------------------------------- short closed loops
+def _run(sc, steps, **plant):
+    base = dict(attitude_tau=0.13, thrust_tau=0.1, delay_steps=1)
+    return run_closed_loop(sc, options=RunOptions(steps=steps, plant=PlantSettings(**{**base, **plant})))
+
+
+@pytest.mark.parametrize("key,tau", [("experiment-nmpc-t", 0.08), ("experiment-nmpc-t", 0.2), ("experiment-u-nmpc", 0.2)])
+def test_flight_controllers_converge_with_lag_mismatch_and_delay(designs, key, tau):
+    """The controller keeps the file's τ = 0.13 s; the plant's lag is 0.08 or 0.2 s; one-step delay:
+    converges (5 % of ‖p(0)‖ within 2.5 s and stays), no limit cycle, inputs in U (4)."""
+    sc = designs[key]
+    r = _run(sc, 40, attitude_tau=tau)
+    assert r.completed, r.stopped
+    p = np.linalg.norm(r.states[:, :3], axis=1)
+    assert np.all(p[25:] <= 0.05 * p[0]) and p[-1] < 2e-3
+    assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
+
+
+@pytest.mark.parametrize("disturbance", ["thrust", "wind"])
+def test_offset_free_removes_the_offset(designs, disturbance):
+    """A 3 % thrust-coefficient error, or a constant 0.3 m/s² lateral acceleration: no steady
+    offset with offset-free control; the same design without it keeps one."""
+    sc = designs["experiment-nmpc-t"]
+    mismatch = dict(thrust_gain=0.97) if disturbance == "thrust" else dict(disturbance=(0.0, 0.3, 0.0))
+    r = _run(sc, 60, **mismatch)
+    assert r.completed and np.linalg.norm(r.states[-5:, :3], axis=1).max() < 2e-3
+    off = sc.replace(design=certify_flight(sc.design.spec.replace(offset_free=False)))
+    r0 = _run(off, 60, **mismatch)
+    assert r0.completed and np.linalg.norm(r0.states[-5:, :3].mean(axis=0)) > 5e-3
+    assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
