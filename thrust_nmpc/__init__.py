@@ -25,6 +25,8 @@ _EXPORTS = {
     "ControllerSpec": ".certificates.design", "Design": ".certificates.design", "certify": ".certificates.design",
     "design": ".certificates.design", "procedure_1": ".certificates.design", "procedure_2": ".certificates.design",
     "audit_design": ".certificates.audit", "horizon_certificate": ".certificates.horizon",
+    "FlightSpec": ".certificates.flight", "FlightDesign": ".certificates.flight", "certify_flight": ".certificates.flight",
+    "InnerLoop": ".model.inner_loop",
     "load_spec": ".io.designs", "load_vehicle": ".io.designs", "load_scenario": ".io.scenarios",
     "Scenario": ".simulation.scenario", "Plant": ".simulation.plant", "PlantSettings": ".simulation.plant",
     "RunOptions": ".simulation.closed_loop", "ClosedLoopResult": ".simulation.closed_loop",

@@ -7,7 +7,8 @@ _EXPORTS = {
     "read_toml": ".toml_files",
     "data_dir": ".resources", "packaged_file": ".resources", "packaged_names": ".resources",
     "load_spec": ".designs", "spec_from_dict": ".designs", "load_vehicle": ".designs",
-    "vehicle_from_dict": ".designs", "paper_values": ".designs",
+    "vehicle_from_dict": ".designs", "paper_values": ".designs", "flight_spec_from_dict": ".designs",
+    "load_inner_loop": ".designs",
     "load_scenario": ".scenarios", "load_controller_config": ".scenarios", "scenario_path": ".scenarios",
     "packaged_scenarios": ".scenarios",
 }
