@@ -294,3 +294,15 @@ def test_offset_free_removes_the_offset(designs, disturbance):
     r0 = _run(off, 60, **mismatch)
     assert r0.completed and np.linalg.norm(r0.states[-5:, :3].mean(axis=0)) > 5e-3
     assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
+
+
+@pytest.mark.parametrize("mode,solver", [("rebuild", "cyipopt"), ("persistent", "casadi_ipopt"),
+                                         ("persistent", "casadi_fatrop")])
+def test_every_solve_path_handles_the_inner_loop_model(designs, mode, solver):
+    """The same closed loop (first steps) on the other solve paths as on persistent PyNumero/cyipopt."""
+    sc = designs["experiment-nmpc-t"]
+    steps = 3 if mode == "rebuild" else 6
+    ref = _run(sc.with_settings(mode="persistent", solver="cyipopt"), steps)
+    r = _run(sc.with_settings(mode=mode, solver=solver), steps)
+    assert r.completed and (r.log["status"].iloc[:-1] == "optimal").all()
+    np.testing.assert_allclose(r.states, ref.states, atol=1e-6)

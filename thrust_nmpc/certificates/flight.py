@@ -15,20 +15,22 @@ attitude to follow its set-point instantly.  With the inner-loop lags it does no
 3. **Terminal set** X_f = {eᵀPe <= δ} with δ the largest level such that
    (i) the local input lies in U (4) on X_f — exact, by support functions, for every steady state
        of a bias ‖d‖ <= ``disturbance_bound``;
-   (ii) the remainder φ(e) = e⁺ − A_K e of the nonlinear step is dominated:
-       ‖φ(e)‖_P <= L(δ) ‖e‖_P  with  2 a L + L² <= (κ − 1) q,  a = ‖P^½ A_K P^-½‖, q = λmin(P^-½ Q* P^-½),
-       where L(δ) is a proved bound (second derivatives of a_0 (3) over the box of inner-loop
-       outputs that X_f reaches, plus the change of the Jacobian between hover and the biased
-       steady states).  Then F(e⁺) − F(e) + ℓ(e, Ke) <= 0 on X_f (Assumption 1 / (13)), which makes
-       X_f invariant and proves NMPC-t stable (Theorem 1's argument, for every ψ: the dynamics in
-       the yaw frame do not depend on ψ).
+   (ii) the decrease F(e⁺) − F(e) + ℓ(e, Ke) <= 0 holds on X_f, proved by splitting e⁺ into the
+       linearisation at the biased steady state and the second-order remainder φ₂: the linear part
+       is bounded over a box containing every biased Jacobian by a vertex enumeration (the bound
+       is convex in the Jacobian: :func:`linear_margin`), the remainder componentwise by the second
+       derivatives of a_0 (3) over the box of inner-loop outputs that X_f reaches, measured against
+       ℓ(e, Ke) itself (:func:`remainder_bound`); together (:func:`decrease_excess`)
+       F(e⁺) − F(e) + ℓ <= ℓ · (−μ + √δ γ·g + λ_ℓ δ Γ₂) <= 0.
+       This is Assumption 1 / (13): X_f is invariant and NMPC-t is stable (Theorem 1's argument,
+       for every ψ: the dynamics in the yaw frame do not depend on ψ).
 4. **u-NMPC**: on X_f the local controller gives V_k(e) <= γ_k ℓ*(e) with
    γ_1 = 1,  γ_k = λmax(Q^-½ P Q^-½) · min(1, λ_ℓ (1 − ρ^k)/(1 − ρ)),  λ_ℓ = λmax(P^-½ Q* P^-½),
    ρ = 1 − q (the decrease in 3 gives F(e_{i+1}) <= ρ F(e_i) and Σ_{i<k} ℓ_i <= F(e)); Grüne's LP
    (:func:`~.horizon.alpha_lp`) turns them into the smallest certified horizon, on the sublevel
    set {V_N <= δ / λmax(Q^-½ P Q^-½)} (the chain of :mod:`.horizon`).
 
-What is proved and what is sampled: the bound L(δ) and the support functions are proofs about
+What is proved and what is sampled: the bounds of 3 and the support functions are proofs about
 the prediction model (up to floating point); :func:`thrust_nmpc.certificates.flight_audit.audit_flight_design`
 checks (i), the decrease, the contraction and the remainder bound itself at sampled states, yaws
 and biases with the model's own numpy step.
@@ -48,7 +50,7 @@ from ..model.inner_loop import InnerLoop, Layout, LinearStructure, linear_struct
 from ..model.vehicle import Vehicle
 from .design import certify
 from .ellipsoid import Ellipsoid
-from .horizon import alpha_closed_form, alpha_lp, smallest_horizon
+from .horizon import alpha_lp, smallest_horizon
 
 SCHEMES = ("nmpc-t", "u-nmpc")
 
@@ -481,12 +483,6 @@ def flight_verdict(d: FlightDesign, audit=None, N: int | None = None) -> tuple[b
     if audit is not None and not audit.passed:
         ok, text = False, text + "; AUDIT FAILED"
     return ok, text
-
-
-def alpha_at(d: FlightDesign, N: int) -> tuple[float, float]:
-    """α_N of the u-NMPC bound by the LP and by the closed form."""
-    g = d.gammas[:N]
-    return alpha_lp(g), alpha_closed_form(g)
 
 
 def certify_spec(spec):

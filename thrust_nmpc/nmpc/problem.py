@@ -125,6 +125,10 @@ class NMPCProblem:
                 raise ParameterError(f"design {name} has shape {mat.shape}; the prediction model "
                                      f"{self.model.name!r} has {nx} states")
         X = self.state_constraints
+        if X is not None and isinstance(self.design, FlightDesign):
+            raise ParameterError("state_constraints are not supported with an inner-loop design: its X_f is "
+                                 "measured from a target that moves with the estimated bias, so Remark 1's "
+                                 "check X_f ⊆ X does not apply")
         if X is not None:
             if X.nx != nx:
                 raise ParameterError(f"state_constraints act on {X.nx} states; the prediction model has {nx}")

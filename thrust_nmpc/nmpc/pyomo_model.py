@@ -4,7 +4,8 @@
 state ``m.x0`` and yaw ``m.psi`` are mutable parameters, so one model can be re-solved from new
 measurements.  The dynamics are the prediction model's (:mod:`.prediction`; for the paper's
 (1)-(3) they use :func:`thrust_nmpc.model.dynamics.acceleration` — the same definition as the
-numpy plant); the costs are :mod:`thrust_nmpc.model.costs`.
+numpy plant); the costs are :mod:`thrust_nmpc.model.costs` of the deviations the model defines
+(:meth:`~.prediction.PredictionModel.pyomo_state_deviation`, x − x_e and u − u_e for (1)).
 """
 
 from __future__ import annotations

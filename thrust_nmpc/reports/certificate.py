@@ -47,7 +47,8 @@ def flight_certificate_text(d: FlightDesign, audit: AuditReport | None = None) -
         f"N_min = {d.N_min}; α_N at N = {s.N}: {d.alpha:.4g}; covers V_N <= {d.sublevel:.4g}",
     ]
     if audit is not None:
-        lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ × biases, worst margins:")
+        lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ × sampled biases "
+                     f"‖d‖ <= {s.disturbance_bound:g} (d = 0 included), worst margins:")
         for c in audit.checks:
             tag = "ok " if c.passed else "FAIL"
             lines.append(f"    [{tag}] {c.statement:<50} {c.worst_margin: .4e}  at ψ = {c.worst_psi:+.3f}")
