@@ -189,7 +189,7 @@ def test_flight_spec_errors(vehicle):
     loop = InnerLoop()
     with pytest.raises(ParameterError, match="kappa=1.0 must be a number > 1"):
         FlightSpec("nmpc-t", vehicle, loop, 1.0, 0.1, 8, kappa=1.0)
-    with pytest.raises(ParameterError, match="Q must be a scalar, 9 diagonal entries"):
+    with pytest.raises(ParameterError, match="Q has shape \\(2,\\): expected a scalar, a list of 9 diagonal entries"):
         FlightSpec("nmpc-t", vehicle, loop, [1, 2], 0.1, 8)
     with pytest.raises(CertificateError, match="linear part of the decrease condition fails"):
         certify_flight(FlightSpec("nmpc-t", vehicle, loop, 1.0, 0.1, 8, kappa=1.1, disturbance_bound=1.0))

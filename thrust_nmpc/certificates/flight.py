@@ -45,27 +45,12 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import CertificateError, ParameterError
-from ..linalg import eig_max, eig_min, require_definite
+from ..linalg import eig_max, eig_min, matrix, require_definite
 from ..model.inner_loop import InnerLoop, Layout, LinearStructure, linear_structure
 from ..model.vehicle import Vehicle
-from .design import certify
+from .design import SCHEMES, certify
 from .ellipsoid import Ellipsoid
 from .horizon import alpha_lp, smallest_horizon
-
-SCHEMES = ("nmpc-t", "u-nmpc")
-
-
-def _weight(name: str, value, n: int) -> np.ndarray:
-    """A weight matrix from a scalar (s I), a diagonal (list of n) or a full n×n matrix."""
-    a = np.asarray(value, float)
-    if a.ndim == 0:
-        a = float(a) * np.eye(n)
-    elif a.shape == (n,):
-        a = np.diag(a)
-    if a.shape != (n, n) or not np.all(np.isfinite(a)):
-        raise ParameterError(f"{name} must be a scalar, {n} diagonal entries or an {n}x{n} matrix; got shape {a.shape}")
-    return 0.5 * (a + a.T)
-
 
 @dataclass(frozen=True, eq=False)
 class FlightSpec:
@@ -113,8 +98,8 @@ class FlightSpec:
         if not isinstance(self.loop, InnerLoop):
             raise ParameterError(f"loop={self.loop!r} must be an InnerLoop")
         nz = self.layout.nz
-        object.__setattr__(self, "Q_state", require_definite("Q", _weight("Q", self.Q_state, nz)))
-        object.__setattr__(self, "R", require_definite("R", _weight("R", self.R, 3)))
+        object.__setattr__(self, "Q_state", require_definite("Q", matrix("Q", self.Q_state, nz)))
+        object.__setattr__(self, "R", require_definite("R", matrix("R", self.R, 3)))
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ParameterError(f"N={self.N!r} must be an integer >= 1")
         object.__setattr__(self, "N", int(self.N))
