@@ -9,15 +9,12 @@ from .common import EXIT_FAILED, EXIT_OK, int_at_least, positive_int
 
 
 def run(args) -> int:
-    from ..certificates.audit import audit_design
-    from ..certificates.flight import FlightDesign, certify_spec
-    from ..certificates.flight_audit import audit_flight_design
+    from ..certificates.flight import certify_spec
     from ..io.designs import load_spec
-    from ..reports.certificate import certificate_text, verdict
+    from ..reports.certificate import audit, certificate_text, verdict
 
     spec = load_spec(args.file)
     d = certify_spec(spec)
-    audit = audit_flight_design if isinstance(d, FlightDesign) else audit_design
     rep = None if args.no_audit else audit(d, n_states=args.samples, n_psi=args.psi, seed=args.seed)
     ok, _ = verdict(d, rep)
     if args.json:

@@ -167,9 +167,8 @@ def _one(sc, paper, out, csv_name, args, rows, steps=None):
         + (f", predicting through {sc.settings.delay_steps} delayed input(s)" if sc.settings.delay_steps else ""))
     print(f"running {sc.name} [{how}] ...", file=sys.stderr, flush=True)
     if sc.controller != "local":
-        from ..certificates.audit import audit_design
-        from ..reports.certificate import verdict
-        ok, note = verdict(sc.design, audit_design(sc.design), N=sc.horizon)
+        from ..reports.certificate import audit, verdict
+        ok, note = verdict(sc.design, audit(sc.design), N=sc.horizon)
         if not ok:
             print(f"  warning: {sc.name}: {note}", file=sys.stderr)
     opts = RunOptions(steps=steps if steps is not None else args.steps, progress=not args.quiet)

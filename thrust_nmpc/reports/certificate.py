@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..certificates.audit import AuditReport
+from ..certificates.audit import AuditReport, audit_design
 from ..certificates.design import Design, largest_equal_saturation, saturation_margins
 from ..certificates.flight import FlightDesign, flight_verdict
+from ..certificates.flight_audit import audit_flight_design
 from ..linalg import eig_max, eig_min
 
 
@@ -113,3 +114,9 @@ def verdict(d: Design | FlightDesign, audit: AuditReport | None = None, N: int |
         failed = ", ".join(c.statement for c in audit.checks if c.required and not c.passed)
         ok, text = False, f"NOT CERTIFIED: AUDIT FAILED on {failed} (as computed: {text})"
     return ok, text
+
+
+def audit(d: Design | FlightDesign, **kwargs) -> AuditReport:
+    """The numerical audit that fits the design: Propositions 1-4's (:func:`audit_design`) or the
+    inner-loop design's (:func:`audit_flight_design`); ``kwargs`` are their sampling sizes."""
+    return audit_flight_design(d, **kwargs) if isinstance(d, FlightDesign) else audit_design(d, **kwargs)

@@ -14,7 +14,7 @@ from ..certificates.tuning import FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, GridResult
 from ..model.local_controller import FeedbackGains, closed_loop_matrix
 from ..model.vehicle import Vehicle
 from ..simulation.metrics import convergence_time, input_violation, realtime_report, residual_amplitude
-from .certificate import verdict
+from .certificate import audit, verdict
 from .markdown import cell, markdown
 
 #: Table I as printed: description, Q, R, k1, k2, M (2×2 block), N0, c.
@@ -98,8 +98,7 @@ def table_v_row(result, scenario, paper: dict) -> dict:
     if scenario.controller == "local":
         certified, note = True, "u_loc (22): no certificate needed"
     else:
-        from ..certificates.audit import audit_design
-        certified, note = verdict(scenario.design, audit_design(scenario.design), N=scenario.horizon)
+        certified, note = verdict(scenario.design, audit(scenario.design), N=scenario.horizon)
     return {
         "scenario": scenario.name, "controller": scenario.controller, "N": scenario.horizon,
         "completed": result.completed,
