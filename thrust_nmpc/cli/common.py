@@ -69,6 +69,22 @@ def positive_float(text: str) -> float:
     return v
 
 
+def nonnegative_float(text: str) -> float:
+    v = finite_float(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v:g} must be >= 0")
+    return v
+
+
+def float_at_least(low: float):
+    def parse(text: str) -> float:
+        v = finite_float(text)
+        if v < low:
+            raise argparse.ArgumentTypeError(f"{v:g} must be >= {low:g}")
+        return v
+    return parse
+
+
 def solver_options(pairs: list[str]) -> dict:
     """``KEY=VALUE`` pairs (``--solver-option``) -> dict; values become int or float when they read
     as such.  Whether a name is an option of the solver is checked when the solver is built."""
@@ -93,7 +109,9 @@ def solver_options(pairs: list[str]) -> dict:
 class OutputDir:
     """An output folder for one run, with its manifest (module doc)."""
 
-    def __init__(self, path: str | Path, command: str):
+    def __init__(self, path: str | Path, command: str, expect: list[str] = ()):
+        """``expect``: names of the files the run will write; one that exists as a directory is an
+        error now, before any computation (not after it)."""
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise ParameterError(f"--out {self.path}: exists and is not a directory")
@@ -107,6 +125,10 @@ class OutputDir:
             probe.unlink()
         except OSError as exc:
             raise ParameterError(f"--out {self.path}: the directory is not writable ({exc.strerror})") from None
+        for name in expect:
+            if (self.path / name).is_dir():
+                raise ParameterError(f"--out {self.path}: {name} exists and is a directory (this run writes a file "
+                                     "of that name); remove it or choose another --out")
         self.command = command
         self.run_id = uuid.uuid4().hex[:12]
         self.written: list[str] = []
@@ -144,8 +166,9 @@ class OutputDir:
 
 
 def output_file(path: str | Path, option: str = "--out") -> Path:
-    """A single output file the user named: its folder is created; an existing directory or an
-    unwritable place is an error naming ``option``."""
+    """A single output file the user named: its folder is created; an existing directory or a
+    place that cannot be written (tried: the file is opened for appending, and removed again when it
+    did not exist) is an error naming ``option``."""
     p = Path(path)
     if p.is_dir():
         raise ParameterError(f"{option} {p}: is a directory; give a file name")
@@ -153,8 +176,14 @@ def output_file(path: str | Path, option: str = "--out") -> Path:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ParameterError(f"{option} {p}: cannot create {p.parent} ({exc.strerror})") from None
-    if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise ParameterError(f"{option} {p}: not writable")
+    existed = p.exists()
+    try:
+        with p.open("a"):
+            pass
+        if not existed:
+            p.unlink()
+    except OSError as exc:
+        raise ParameterError(f"{option} {p}: cannot be written ({exc.strerror})") from None
     return p
 
 
@@ -180,7 +209,8 @@ def setup_logging(verbose: bool) -> None:
 
 def guarded(run, args, argv, prog: str) -> int:
     """Run a command: honour THRUST_NMPC_IPOPT (only for a real command line, ``argv is None``);
-    the package's errors become a message and exit code 2; Ctrl-C exits 130."""
+    the package's errors become a message and exit code 2; Ctrl-C exits 130; a file that cannot be
+    written after the checks at the start (a full disk: OSError) is a message and exit code 1."""
     try:
         if argv is None:
             from ..nmpc.ipopt_library import ensure_ipopt_library
@@ -193,3 +223,6 @@ def guarded(run, args, argv, prog: str) -> int:
         print(f"{prog}: interrupted{': ' + str(exc) if str(exc) else ''}; what was computed is kept",
               file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:                 # e.g. the disk filled up while writing an output
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED

@@ -116,6 +116,7 @@ def run(args) -> int:
             raise ParameterError("'experiment' runs on its own: thrust-nmpc run experiment")
         return _experiment(args)
     runs = [(stem, _configure(sc, args), paper) for stem, sc, paper in _runs(args)]
+    _check_solver_options(sc for _, sc, _ in runs)
     if args.min_horizon:
         from ..analysis.feasibility import minimal_feasible_horizon
         for _, sc, _ in runs:
@@ -123,7 +124,8 @@ def run(args) -> int:
                 n = minimal_feasible_horizon(sc, solver=sc.settings.solver, solver_options=sc.settings.solver_options)
                 print(f"{sc.name}: smallest feasible N_T from x0 = {sc.x0.tolist()} is {n}")
         return EXIT_OK
-    out = OutputDir(args.out or "out/scenarios", "run " + " ".join(args.which))
+    out = OutputDir(args.out or "out/scenarios", "run " + " ".join(args.which),
+                    expect=[f"{stem}.csv" for stem, _, _ in runs] + TABLE_V_FILES + FIGURES_3_6)
     results, rows, rc = [], [], EXIT_OK
     try:
         for stem, sc, paper in runs:
@@ -131,16 +133,31 @@ def run(args) -> int:
             results.append(res)
             if not res.completed:
                 rc = EXIT_FAILED
-    except RunInterrupted as exc:
+        _write_table(out, rows)
+        _figures([sc for _, sc, _ in runs], results, out)
+    except KeyboardInterrupt as exc:       # Ctrl-C (RunInterrupted inside a run): keep what was computed
         _write_table(out, rows)
         report_stale(out, "interrupted")
-        raise RunInterrupted(f"{exc}; {len(rows)} run(s) written to {out.path}") from None
-    _write_table(out, rows)
-    _figures([sc for _, sc, _ in runs], results, out)
+        raise RunInterrupted(f"{str(exc) or 'Ctrl-C'}; {len(rows)} finished run(s) in {out.path}"
+                             + (" (table_v.csv)" if rows else "")) from None
     from ..reports.tables import table_v_markdown
     print(table_v_markdown(pd.DataFrame(rows)))
     report_stale(out, "complete" if rc == EXIT_OK else "failed")
     return rc
+
+
+def _check_solver_options(scenarios) -> None:
+    """The solver options of every run, checked before the first one (exit 2 naming a bad option)."""
+    from ..nmpc.backends.options import validated_options
+    for sc in scenarios:
+        if sc.controller != "local":
+            validated_options(sc.settings.solver, sc.settings.solver_options)
+
+
+TABLE_V_FILES = ["table_v.csv", "table_v.md"]
+FIGURES_3_6 = ["fig3.png", "fig4.png", "fig5.png", "fig6.png"]
+EXPERIMENT_FILES = ["experiment_table.csv", "experiment_table.md", "fig7.png", "fig8.png", "fig9.png"]
+SWEEP_FILES = ["robustness_points.csv", "robustness.csv", "robustness.md"]
 
 
 def _one(sc, paper, out, csv_name, args, rows, steps=None):
@@ -205,38 +222,40 @@ def _experiment(args) -> int:
     from ..io.scenarios import EXPERIMENT, load_scenario, scenario_path
     from ..reports import figures
     from ..reports.markdown import markdown
-    out = OutputDir(args.out or "out/experiment", "run experiment")
+    loaded = [(key, *load_scenario(scenario_path(key))) for key in EXPERIMENT]
+    loaded = [(key, _configure(sc, args), paper) for key, sc, paper in loaded]
+    _check_solver_options(sc for _, sc, _ in loaded)
+    out = OutputDir(args.out or "out/experiment", "run experiment",
+                    expect=[f"{key}.csv" for key in EXPERIMENT] + EXPERIMENT_FILES + (SWEEP_FILES if args.sweep else []))
     rows, results, rc = [], [], EXIT_OK
-    scenarios = []
+    scenarios = [sc for _, sc, _ in loaded]
     try:
-        for key in EXPERIMENT:
-            sc, paper = load_scenario(scenario_path(key))
-            sc = _configure(sc, args)
-            scenarios.append(sc)
+        for key, sc, paper in loaded:
             res = _one(sc, paper, out, f"{key}.csv", args, rows)
             rows[-1]["delay_steps"] = sc.plant.delay_steps if sc.plant is not None else 0
             rows[-1]["delay_compensation"] = sc.settings.delay_steps > 0
             results.append(res)
             rc = rc or (EXIT_OK if res.completed else EXIT_FAILED)
-    except RunInterrupted:
-        _write_table(out, rows, "experiment_table")
+        table = pd.DataFrame(rows)
+        table.to_csv(out.file("experiment_table.csv"), index=False)
+        cols = ["scenario", "convergence_s", "convergence_y_first_s", "paper_convergence_s", "residual_amplitude_m",
+                "final_position_norm", "compute_median_ms", "compute_max_ms", "over_budget_share", "worst_step_ms",
+                "worst_step_k"]
+        out.file("experiment_table.md").write_text(markdown(table[cols]))
+        veh = scenarios[0].design.spec.vehicle
+        figures.fig4_positions(results, out.file("fig7.png"), title="Fig. 7 (simulated experiment): x, y, z")
+        figures.fig5_inputs(results, veh, out.file("fig8.png"), horizon_s=results[0].log["t"].max(),
+                            title="Fig. 8 (simulated experiment): inputs with the bounds of (4)")
+        figures.fig6_compute(results, veh.dt, out.file("fig9.png"),
+                             title="Fig. 9 (simulated experiment): computing time per step")
+        print(markdown(table[cols]))
+        if args.sweep:
+            rc = max(rc, _sweep(args, scenarios, out))
+    except KeyboardInterrupt as exc:
+        if len(rows) < len(loaded):
+            _write_table(out, rows, "experiment_table")
         report_stale(out, "interrupted")
-        raise
-    table = pd.DataFrame(rows)
-    table.to_csv(out.file("experiment_table.csv"), index=False)
-    cols = ["scenario", "convergence_s", "convergence_y_first_s", "paper_convergence_s", "residual_amplitude_m",
-            "final_position_norm", "compute_median_ms", "compute_max_ms", "over_budget_share", "worst_step_ms",
-            "worst_step_k"]
-    out.file("experiment_table.md").write_text(markdown(table[cols]))
-    veh = scenarios[0].design.spec.vehicle
-    figures.fig4_positions(results, out.file("fig7.png"), title="Fig. 7 (simulated experiment): x, y, z")
-    figures.fig5_inputs(results, veh, out.file("fig8.png"), horizon_s=results[0].log["t"].max(),
-                        title="Fig. 8 (simulated experiment): inputs with the bounds of (4)")
-    figures.fig6_compute(results, veh.dt, out.file("fig9.png"),
-                         title="Fig. 9 (simulated experiment): computing time per step")
-    print(markdown(table[cols]))
-    if args.sweep:
-        rc = max(rc, _sweep(args, scenarios, out))
+        raise RunInterrupted(f"{str(exc) or 'Ctrl-C'}; what was computed is in {out.path}") from None
     report_stale(out, "complete" if rc == EXIT_OK else "failed")
     return rc
 
@@ -256,7 +275,7 @@ def _sweep(args, scenarios, out) -> int:
             print(f"[sweep {i}/{len(todo)}] {sc.name}: {axis} = {v}: "
                   + ("stabilized" if r["stabilized"] else "not stabilized") + f", residual {r['amplitude_m']:.3g} m",
                   file=sys.stderr, flush=True)
-    except RunInterrupted:
+    except KeyboardInterrupt:              # Ctrl-C: the finished points, never the interrupted one
         pts = pd.DataFrame(rows)
         pts["interrupted_sweep"] = True
         pts.to_csv(out.file("robustness_points.csv"), index=False)

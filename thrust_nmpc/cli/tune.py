@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from .common import (EXIT_OK, OutputDir, finite_float, int_at_least, output_file, positive_float, positive_int,
-                     report_stale)
+from .common import (EXIT_FAILED, EXIT_OK, OutputDir, finite_float, float_at_least, int_at_least, nonnegative_float,
+                     output_file, positive_float, positive_int, report_stale)
 
 X0 = [0.0, 0.15, -0.1, 0.0, 0.0, 0.0]
 DELTA_CHOICES = {"exact": "exact", "eq34": "eq34", "prop1": "eq34"}   # "prop1": the former name of eq34
@@ -66,7 +66,8 @@ def cmd_tables(a) -> int:
     from ..reports import figures
     from ..reports.markdown import markdown
     from ..reports.tables import table_i, table_ii, table_ii_linear
-    out = OutputDir(a.out, "tune tables")
+    out = OutputDir(a.out, "tune tables", expect=["table_i.csv", "table_i.md", "table_ii.csv", "table_ii.md",
+                                                  "table_ii_linear.csv", "fig1.png", "fig2.png"])
     t1 = table_i()
     t1.to_csv(out.file("table_i.csv"), index=False)
     out.file("table_i.md").write_text(
@@ -129,7 +130,11 @@ def cmd_optimize(a) -> int:
             v = out["validation"]
             print(f"  validation on {v['n_states']} states: worst relaxed-DP margin {v['worst_rdp_margin']:.3g}, "
                   f"worst growth margin {v['worst_growth_margin']:.3g} -> " + ("passed" if v["passed"] else "FAILED"))
-    return EXIT_OK
+        if not cert.certified:
+            print(f"  NOT CERTIFIED at N = {cert.N}: alpha_{cert.N} = {cert.alpha_lp:.4g} <= 0 "
+                  f"(the {a.bound} bound certifies N >= {cert.N_min})")
+    ok = cert.certified and ("validation" not in out or out["validation"]["passed"])
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 def cmd_horizon(a) -> int:
@@ -171,7 +176,7 @@ def add_parser(sub) -> None:
     g.add_argument("--m2", **_range("m2", (1.0, 6.0, 51)))
     g.add_argument("--m3", **_range("m3", (-2.0, 2.0, 41)))
     g.add_argument("--q", type=positive_float, default=1.0, help="Q = q I6, q > 0 (default 1)")
-    g.add_argument("--R", type=finite_float, default=0.01, help="lambda_max(R) >= 0 (default 0.01)")
+    g.add_argument("--R", type=nonnegative_float, default=0.01, help="lambda_max(R) >= 0 (default 0.01)")
     g.add_argument("--U", type=positive_float, default=1.0875,
                    help="U_x = U_y = U_z, satisfying (27)-(29) (default 1.0875)")
     g.add_argument("--top", type=positive_int, default=4, help="rows to print (default 4)")
@@ -190,7 +195,8 @@ def add_parser(sub) -> None:
                    help="X_f level: largest admissible (exact) or δ of (34) (eq34; 'prop1' is its old name); "
                         "the paper bound always uses (34)")
     o.add_argument("--optimize-q", action="store_true", help="also scale Q = q Q_base, q in [1, --q-max]")
-    o.add_argument("--q-max", type=positive_float, default=100.0)
+    o.add_argument("--q-max", type=float_at_least(1.0), default=100.0,
+                   help="largest scale q of Q with --optimize-q, >= 1 (default 100)")
     o.add_argument("--x0", nargs=6, type=finite_float, default=None, help="check whether x0 is covered (solves V_N(x0))")
     o.add_argument("--validate", type=int_at_least(0), default=0, metavar="N",
                    help="validate on N sampled states (solves u-NMPC)")

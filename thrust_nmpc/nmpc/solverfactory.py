@@ -5,13 +5,27 @@ the outcome (:mod:`.result`) and load the solution only when the solve succeeded
 from __future__ import annotations
 
 import importlib
+import logging
 
 import pyomo.environ as pyo
 from pyomo.opt import TerminationCondition as TC
 
 from ..errors import SolveError
+from .backends.options import validated_options
 from .defaults import solverfactory_options
 from .result import SUCCESS, ipopt_status
+
+
+class _NoSolveTraceback(logging.Filter):
+    """Pyomo's cyipopt interface logs a traceback (ERROR) for any exception in a solve before
+    re-raising it; :func:`solve_model` reports such a solve as "crashed" with the exception's text,
+    and Ctrl-C stops the command: the traceback is dropped."""
+
+    def filter(self, record):
+        return not str(record.msg).startswith("Exception encountered during cyipopt solve")
+
+
+logging.getLogger("pyomo.contrib.pynumero.algorithms.solvers.cyipopt_solver").addFilter(_NoSolveTraceback())
 
 HINTS = {
     "casadi_ipopt": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (or pip install casadi).",
@@ -38,7 +52,8 @@ _TERMINATION = {
 
 def get_solver(name: str, options: dict | None = None):
     """``SolverFactory(name)`` with thrust_nmpc's defaults merged under ``options``, or a
-    :class:`SolveError` saying how to get the solver."""
+    :class:`SolveError` saying how to get the solver; ``options`` are checked first
+    (:func:`~.backends.options.validated_options`: a :class:`ParameterError` names a bad one)."""
     plugin = PLUGINS.get(name)
     if plugin is not None:
         try:
@@ -56,6 +71,7 @@ def get_solver(name: str, options: dict | None = None):
     if not ok:
         hint = HINTS.get(name, "install it so that pyomo.environ.SolverFactory(name).available() is True.")
         raise SolveError(f"solver {name!r} is not available: {hint}")
+    options = validated_options(name, options)
     store = opt.config.options if hasattr(opt, "config") and hasattr(opt.config, "options") else opt.options
     for k, v in solverfactory_options(name, options).items():
         store[k] = v
@@ -79,7 +95,8 @@ def solve_model(opt, solver: str, model) -> tuple[bool, str, int, str]:
         res = opt.solve(model, load_solutions=False, **kwargs)
     except Exception as exc:
         return False, "crashed", count["n"], f"{type(exc).__name__}: {exc}"
-    message = str(getattr(res.solver, "message", "") or "")
+    message = getattr(res.solver, "message", "") or ""
+    message = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
     if solver == "cyipopt" and getattr(res.solver, "return_code", None) is not None:
         status = ipopt_status(res.solver.return_code)
     else:

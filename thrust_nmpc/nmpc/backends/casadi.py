@@ -17,7 +17,14 @@ Two ways in:
   work as for Pyomo's own solvers.
 
 Install with ``pip install thrust_nmpc[casadi]`` (or ``pip install casadi``); casadi itself is
-imported only when a model is converted.
+imported only when a model is converted.  Options are checked when the backend or the plugin's
+conversion is built (:mod:`.options`).
+
+**Ctrl-C.**  CasADi's IPOPT interface catches the KeyboardInterrupt that Python's SIGINT handler
+raises during a solve and ends the solve as "NonIpopt_Exception_Thrown"; its fatrop interface
+catches it and goes on iterating.  Either way the interrupt would be lost (a failed step, or none).
+Each solve here therefore runs under :func:`_interruptible`, which notes a SIGINT and raises
+KeyboardInterrupt once CasADi returns: Ctrl-C stops the command on these paths as on the others.
 
 The expression conversion walks the Pyomo expression tree (the same idea as the Pyomo-to-CasADi
 visitor of ``pyomo.dae.simulator``): variables and mutable parameters become SX symbols, unary
@@ -26,7 +33,10 @@ functions map to their CasADi counterparts, every other node applies its own ope
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import signal
+import threading
 import time
 from collections import OrderedDict
 
@@ -43,6 +53,7 @@ from ..problem import NMPCProblem
 from ..pyomo_model import build_model
 from ..result import SUCCESS, SolveResult, status_from_name
 from ..warmstart import cold_start, shift_plan, shift_sequence
+from .options import validated_options
 
 _CASADI = importlib.util.find_spec("casadi") is not None
 ca = None
@@ -57,6 +68,33 @@ def _casadi():
         import casadi
         ca = casadi
     return ca
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """Run a CasADi solve so that Ctrl-C is not lost (module doc): yields a flag object whose
+    ``hit`` is True when SIGINT arrived; the caller raises KeyboardInterrupt after the solve.  Only
+    in the main thread and only over a Python-level SIGINT handler (otherwise nothing changes)."""
+    flag = type("Interrupt", (), {"hit": False})()
+    prev = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    if not callable(prev):
+        yield flag
+        return
+
+    def handler(signum, frame):
+        flag.hit = True
+        prev(signum, frame)
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, prev)
+
+
+def _raise_if_interrupted(flag) -> None:
+    if flag.hit:
+        raise KeyboardInterrupt("Ctrl-C during a CasADi solve")
 
 
 class _ToCasadi(ExpressionValueVisitor):
@@ -232,6 +270,7 @@ class CompiledBackend:
             raise ValueError(f"CompiledBackend serves casadi_ipopt and casadi_fatrop, not {solver!r}")
         from ..solverfactory import get_solver
         get_solver(solver)                  # availability, with the usual message
+        options = validated_options(solver, options)
         t0 = time.perf_counter()
         self.problem = problem
         self.vehicle = problem.design.spec.vehicle
@@ -271,13 +310,16 @@ class CompiledBackend:
         w0, lg, lx = self._start(x, psi, guess)
         t1 = time.perf_counter()
         try:
-            ok, status, w, lam_g, lam_x, fval, st = c.solve(w0, pval, lg, lx)
+            with _interruptible() as interrupt:
+                ok, status, w, lam_g, lam_x, fval, st = c.solve(w0, pval, lg, lx)
         except Exception as exc:        # a crashed solve is reported, never used
+            _raise_if_interrupted(interrupt)
             t2 = time.perf_counter()
             pr = self.problem
             return SolveResult(False, "crashed", -1, np.full((pr.N, pr.model.nu), np.nan),
                                np.full((pr.N + 1, pr.nx), np.nan), float("nan"), float("nan"),
                                t1 - t0, t2 - t1, f"{type(exc).__name__}: {exc}")
+        _raise_if_interrupted(interrupt)
         t2 = time.perf_counter()
         if ok:
             self._w, self._lam_g, self._lam_x = w, lam_g, lam_x
@@ -313,7 +355,7 @@ class CasadiSolver:
         key = id(model)
         c = self._cache.get(key)
         if c is None or c.model is not model:
-            c = _Compiled(model, self.plugin, dict(self.options))
+            c = _Compiled(model, self.plugin, validated_options(f"casadi_{self.plugin}", self.options))
             self._cache[key] = c
             while len(self._cache) > self.CACHE_SIZE:
                 self._cache.popitem(last=False)
@@ -325,10 +367,12 @@ class CasadiSolver:
         w0, pval = c.model_values()
         t0 = time.perf_counter()
         try:
-            ok, status, w, _, _, fval, st = c.solve(w0, pval)
+            with _interruptible() as interrupt:
+                ok, status, w, _, _, fval, st = c.solve(w0, pval)
             message = str(st.get("return_status", ""))
         except Exception as exc:
             ok, status, w, fval, st, message = False, "crashed", w0, float("nan"), {}, f"{type(exc).__name__}: {exc}"
+        _raise_if_interrupted(interrupt)
         wall = time.perf_counter() - t0
         res = SolverResults()
         res.solver.name = f"casadi_{self.plugin}"

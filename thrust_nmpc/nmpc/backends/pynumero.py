@@ -30,6 +30,7 @@ from ..problem import NMPCProblem
 from ..pyomo_model import build_model
 from ..result import SUCCESS, SolveResult, ipopt_status
 from ..warmstart import cold_start, shift_plan, shift_sequence
+from .options import validated_options
 
 
 class _Callbacks:
@@ -136,7 +137,7 @@ class PynumeroBackend:
 
     def __init__(self, problem: NMPCProblem, solver: str = "cyipopt", options: dict | None = None):
         self.problem = problem
-        self.options = ipopt_options(True, options)
+        self.options = ipopt_options(True, validated_options(solver, options))
         d = problem.design
         self.vehicle = d.spec.vehicle
         N = problem.N
