@@ -23,6 +23,7 @@ import sys
 import uuid
 from pathlib import Path
 
+from .. import interrupts
 from ..errors import ParameterError, RunInterrupted, ThrustNMPCError
 
 MANIFEST = "thrust_nmpc-manifest.json"
@@ -196,11 +197,27 @@ def report_stale(out: OutputDir, status: str) -> None:
 
 
 # ---------------------------------------------------------------- running a command
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to the ``sys.stderr`` of the moment (a redirected stderr is honoured, and a
+    stream closed since the handler was added is never written to)."""
+
+    def __init__(self):
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
 def setup_logging(verbose: bool) -> None:
     """Library log records to the terminal: warnings always, progress (INFO) when ``verbose``."""
     root = logging.getLogger("thrust_nmpc")
     if not any(getattr(h, "_thrust_nmpc_cli", False) for h in root.handlers):
-        h = logging.StreamHandler(sys.stderr)
+        h = _StderrHandler()
         h.setFormatter(logging.Formatter("%(message)s"))
         h._thrust_nmpc_cli = True  # type: ignore[attr-defined]
         root.addHandler(h)
@@ -209,13 +226,15 @@ def setup_logging(verbose: bool) -> None:
 
 def guarded(run, args, argv, prog: str) -> int:
     """Run a command: honour THRUST_NMPC_IPOPT (only for a real command line, ``argv is None``);
-    the package's errors become a message and exit code 2; Ctrl-C exits 130; a file that cannot be
+    the package's errors become a message and exit code 2; Ctrl-C (recorded by
+    :func:`thrust_nmpc.interrupts.watching`, so that it is not lost) exits 130; a file that cannot be
     written after the checks at the start (a full disk: OSError) is a message and exit code 1."""
     try:
         if argv is None:
             from ..nmpc.ipopt_library import ensure_ipopt_library
             ensure_ipopt_library()
-        return int(run(args) or 0)
+        with interrupts.watching():         # a Ctrl-C is never lost (thrust_nmpc.interrupts)
+            return int(run(args) or 0)
     except ThrustNMPCError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
