@@ -17,6 +17,7 @@ check the printed values themselves.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -278,7 +279,25 @@ class Design:
 
 
 def certify(spec: ControllerSpec) -> Design:
-    """Compute every certificate quantity of Propositions 1-4 for ``spec`` (no pass/fail)."""
+    """Compute every certificate quantity of Propositions 1-4 for ``spec`` (no pass/fail).  Gains
+    so close to the limits of (26) that the closed loop (22) is numerically marginal (P of (32)
+    singular or overflowing) are a :class:`ParameterError`."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", scipy.linalg.LinAlgWarning)    # no digits left in P
+            return _certify(spec)
+    except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning) as exc:
+        raise _degenerate(spec, f"the linear algebra failed: {exc}") from None
+
+
+def _degenerate(spec: ControllerSpec, detail: str) -> ParameterError:
+    g = spec.gains
+    return ParameterError(f"gains K1={g.K1.tolist()}, K2={g.K2.tolist()} with M: the certificate is numerically "
+                          f"degenerate ({detail}): the closed loop (22) is too close to marginal stability; move K1, "
+                          "K2 away from the limits of (26)")
+
+
+def _certify(spec: ControllerSpec) -> Design:
     veh, gains = spec.vehicle, spec.gains
     A_cl = closed_loop_matrix(gains, veh.dt)
     if spec.P_given is None:
@@ -295,10 +314,15 @@ def certify(spec: ControllerSpec) -> Design:
     Gamma = gamma_matrix(gains, spec.U[2], veh.g)
     Qs = q_star(spec.Q, spec.R, gains, Gamma)
     lam_min_Q = eig_min(spec.Q)
-    c = delta * lam_min_Q / lam_max_P
-    gamma1 = eig_max(Qs) / lam_min_Q
-    gamma2 = lam_max_P**2 / (lam_min_P * eig_min(spec.M))
-    gamma = eig_max(Qs) * lam_max_P / (lam_min_Q * lam_min_P * (1 - rho))
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):   # overflow -> inf, checked below
+        lP, lp = np.float64(lam_max_P), np.float64(lam_min_P)
+        c = delta * lam_min_Q / lP
+        gamma1 = eig_max(Qs) / lam_min_Q
+        gamma2 = lP**2 / (lp * eig_min(spec.M))
+        gamma = eig_max(Qs) * lP / (lam_min_Q * lp * (np.float64(1.0) - rho))
+    if not all(np.isfinite(v) for v in (lam_max_P, delta, c, gamma1, gamma2, gamma)) or not lam_min_P > 0:
+        raise _degenerate(spec, f"λ(P) of (32) in [{lam_min_P:.3g}, {lam_max_P:.3g}], ρ (36) = {rho:.17g}, "
+                                f"γ (43) = {float(gamma):.3g}")
     N0 = horizon_bound(gamma)
     L = np.linalg.cholesky(P)
     Linv = np.linalg.inv(L)
