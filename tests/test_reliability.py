@@ -180,7 +180,7 @@ def test_3_sigint_in_rebuild_mode_is_not_lost(capfd):
     callbacks is dropped by Python ("Exception ignored"), and Pyomo's cyipopt interface logs a
     traceback for one inside the solve.  Under the CLI's interrupt watch the closed loop stops at the
     next step with the partial result, and no traceback is printed."""
-    from thrust_nmpc import interrupts
+    from thrust_nmpc.simulation import interrupts
     from thrust_nmpc.errors import RunInterrupted
     sc = load_scenario("2")[0].with_settings(mode="rebuild")
     timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))

@@ -23,7 +23,7 @@ import sys
 import uuid
 from pathlib import Path
 
-from .. import interrupts
+from ..simulation import interrupts
 from ..errors import ParameterError, RunInterrupted, ThrustNMPCError
 
 MANIFEST = "thrust_nmpc-manifest.json"
@@ -227,13 +227,13 @@ def setup_logging(verbose: bool) -> None:
 def guarded(run, args, argv, prog: str) -> int:
     """Run a command: honour THRUST_NMPC_IPOPT (only for a real command line, ``argv is None``);
     the package's errors become a message and exit code 2; Ctrl-C (recorded by
-    :func:`thrust_nmpc.interrupts.watching`, so that it is not lost) exits 130; a file that cannot be
+    :func:`thrust_nmpc.simulation.interrupts.watching`, so that it is not lost) exits 130; a file that cannot be
     written after the checks at the start (a full disk: OSError) is a message and exit code 1."""
     try:
         if argv is None:
             from ..nmpc.ipopt_library import ensure_ipopt_library
             ensure_ipopt_library()
-        with interrupts.watching():         # a Ctrl-C is never lost (thrust_nmpc.interrupts)
+        with interrupts.watching():         # a Ctrl-C is never lost (thrust_nmpc.simulation.interrupts)
             return int(run(args) or 0)
     except ThrustNMPCError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)

@@ -28,7 +28,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, SolveError
 from .problem import NMPCProblem
 from .result import SolveResult
 
@@ -78,7 +78,12 @@ def _factory(mode: str, solver: str) -> Callable:
         raise ParameterError(f"no backend registered for mode={mode!r}, solver={solver!r}")
     if isinstance(entry, str):
         module, attr = entry.split(":")
-        entry = getattr(importlib.import_module(module), attr)
+        try:
+            entry = getattr(importlib.import_module(module), attr)
+        except ImportError as exc:             # a solver library that is not installed
+            from .solverfactory import HINTS
+            raise SolveError(f"solver {solver!r} ({mode} mode) is not available: {exc}. "
+                             + HINTS.get(solver, "")) from None
     return entry
 
 

@@ -50,6 +50,25 @@ IPOPT_NAMES = {
 }
 
 
+#: fatrop's IpSolverReturnFlag (its C++ ``enum class``, in order) -> (name, normalised status).  fatrop's
+#: own acceptable point is not the success rule's acceptable level (IPOPT's, tightened): a failure.
+FATROP_CODES = {
+    0: ("Success", "optimal"), 1: ("MaxIterExceeded", "max_iterations"), 2: ("StopAtTinyStep", "numerical_error"),
+    3: ("StopAtAcceptablePoint", "error"), 4: ("LocalInfeasibility", "infeasible"),
+    5: ("FeasiblePointFound", "restoration_failed"), 6: ("DivergingIterates", "diverging"),
+    7: ("ErrorInStepComputation", "numerical_error"), 8: ("InvalidOption", "invalid_option"),
+    9: ("InternalError", "error"), 10: ("Unknown", "error"),
+}
+
+
+def fatrop_status(code) -> tuple[str, str]:
+    """(fatrop's name of its return flag, normalised status); an unknown flag is an error."""
+    try:
+        return FATROP_CODES[int(code)]
+    except (KeyError, TypeError, ValueError):
+        return (f"return flag {code!r}", "error")
+
+
 def ipopt_status(code: int) -> str:
     """Normalised status of an IPOPT return code."""
     return IPOPT_CODES.get(int(code), "error")

@@ -97,6 +97,7 @@ def solve_model(opt, solver: str, model) -> tuple[bool, str, int, str]:
         return False, "crashed", count["n"], f"{type(exc).__name__}: {exc}"
     message = getattr(res.solver, "message", "") or ""
     message = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+    message = message.replace("\\x3a", ":")          # the NL/SOL interface escapes ':' in solver messages
     if solver == "cyipopt" and getattr(res.solver, "return_code", None) is not None:
         status = ipopt_status(res.solver.return_code)
     else:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .. import interrupts
+from . import interrupts
 from ..errors import ParameterError, RunInterrupted, SimulationError, SolveError
 from ..linalg import as_finite_array
 from ..nmpc.controller import Controller, StepInfo
@@ -169,7 +169,7 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
             if opts.progress:
                 log.info("[%s] k=%3d t=%5.1fs |p|=%.4f %s it=%d %.1f ms", scenario.name, k, k * veh.dt,
                          np.linalg.norm(x_true[:3]), info.status, info.iterations, info.total_s * 1e3)
-            interrupts.check()                    # a Ctrl-C whose exception was lost (:mod:`..interrupts`)
+            interrupts.check()                    # a Ctrl-C whose exception was lost (:mod:`.interrupts`)
         else:
             rows.append(_row(steps, veh.dt, np.array(plant.state, float), None, None, d.delta, detailed,
                              extra(steps)))

@@ -51,7 +51,7 @@ from pyomo.opt import Solution, SolverFactory, SolverResults, SolverStatus, Term
 from ..defaults import FATROP, ipopt_options
 from ..problem import NMPCProblem
 from ..pyomo_model import build_model
-from ..result import SUCCESS, SolveResult, status_from_name
+from ..result import SUCCESS, SolveResult, fatrop_status, status_from_name
 from ..warmstart import cold_start, shift_plan, shift_sequence
 from .options import validated_options
 
@@ -213,12 +213,24 @@ class _Compiled:
             opts.update({"structure_detection": "auto", "equality": eq, "debug": False})
         self.solver = ca.nlpsol("S", plugin, nlp, opts)
         self.plugin = plugin
+        self._checks = None
         self.compile_s = time.perf_counter() - t0
         if staged:
             st = nx + nu
             self.nx, self.nu = nx, nu
             self.ix = np.array([[i * st + j for j in range(nx)] for i in range(N + 1)])
             self.iu = np.array([[i * st + nx + l for l in range(nu)] for i in range(N)])
+
+    def _finite_at(self, w, pval) -> bool:
+        """f, ∇f, g and ∂g/∂w are finite at (w, p) (CasADi's own evaluation functions of the NLP)."""
+        if self._checks is None:
+            self._checks = [self.solver.get_function(n) for n in ("nlp_f", "nlp_grad_f", "nlp_jac_g")]
+        for fn in self._checks:
+            out = fn(w, pval)
+            for v in (out if isinstance(out, (tuple, list)) else [out]):
+                if not np.isfinite(np.asarray(v.nonzeros(), float)).all():
+                    return False
+        return True
 
     def param_index(self, param) -> int:
         """Position of a Pyomo mutable parameter in the NLP parameter vector."""
@@ -248,13 +260,22 @@ class _Compiled:
     def solve(self, w0, pval, lam_g0=None, lam_x0=None):
         """One solve from the start ``w0`` (and multipliers) with parameters ``pval`` (ordered as
         ``param_objs``).  Returns (success, normalised status, w, lam_g, lam_x, f, stats)."""
+        if self.plugin == "fatrop" and not self._finite_at(w0, pval):
+            # fatrop does not stop on a NaN or inf at its start (it loops in its first iteration): not called
+            return (False, "numerical_error", np.asarray(w0, float), np.zeros(len(self.lbg)), np.zeros(len(w0)),
+                    float("nan"), {"return_status": "the NLP functions are not finite at the start point "
+                                                    "(fatrop not called)", "iter_count": 0})
         args = dict(x0=w0, p=pval, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         if lam_g0 is not None:
             args["lam_g0"], args["lam_x0"] = lam_g0, lam_x0
         r = self.solver(**args)
         st = self.solver.stats()
         name = str(st.get("return_status", ""))
-        status = status_from_name(name, bool(st.get("success", False)))
+        if self.plugin == "fatrop" and name.lstrip("-").isdigit():      # fatrop reports its flag as a number
+            word, status = fatrop_status(name)
+            st = {**st, "return_status": f"fatrop: {word} ({name})"}
+        else:
+            status = status_from_name(name, bool(st.get("success", False)))
         ok = status in SUCCESS
         return (ok, status, np.array(r["x"]).ravel(), np.array(r["lam_g"]).ravel(),
                 np.array(r["lam_x"]).ravel(), float(r["f"]), st)
@@ -378,9 +399,11 @@ class CasadiSolver:
         res.solver.name = f"casadi_{self.plugin}"
         res.solver.wallclock_time = wall
         res.solver.message = message
-        tc = {"optimal": TerminationCondition.optimal, "acceptable": TerminationCondition.feasible,
-              "infeasible": TerminationCondition.infeasible,
-              "max_iterations": TerminationCondition.maxIterations}.get(status, TerminationCondition.error)
+        TC = TerminationCondition       # the inverse of solverfactory's map: the same status on both paths
+        tc = {"optimal": TC.optimal, "acceptable": TC.feasible, "infeasible": TC.infeasible,
+              "max_iterations": TC.maxIterations, "max_time": TC.maxTimeLimit, "diverging": TC.unbounded,
+              "restoration_failed": TC.noSolution, "numerical_error": TC.solverFailure, "stopped": TC.userInterrupt,
+              "invalid_option": TC.invalidProblem}.get(status, TC.error)
         res.solver.termination_condition = tc
         res.solver.status = SolverStatus.ok if ok else SolverStatus.warning
         res.problem.upper_bound = fval

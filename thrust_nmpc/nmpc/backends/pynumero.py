@@ -136,6 +136,8 @@ class PynumeroBackend:
     name = "pynumero-cyipopt"
 
     def __init__(self, problem: NMPCProblem, solver: str = "cyipopt", options: dict | None = None):
+        from ..solverfactory import get_solver
+        get_solver("cyipopt")               # availability (cyipopt and PyNumero's ASL library), with the usual message
         self.problem = problem
         self.options = ipopt_options(True, validated_options(solver, options))
         d = problem.design
