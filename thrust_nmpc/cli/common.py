@@ -18,7 +18,6 @@ import datetime as _dt
 import json
 import logging
 import math
-import os
 import sys
 import uuid
 from pathlib import Path
