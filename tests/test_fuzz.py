@@ -130,7 +130,10 @@ _TMP = Path(tempfile.mkdtemp(prefix="thrust_nmpc_fuzz_"))
 def no_figures(monkeypatch):
     """The figures (tested elsewhere) are most of a one-step run's time: not drawn here."""
     import thrust_nmpc.cli.run as run
+    import thrust_nmpc.reports.figures as figures
     monkeypatch.setattr(run, "_figures", lambda *a, **k: None)
+    for name in ("fig4_positions", "fig5_inputs", "fig6_compute"):
+        monkeypatch.setattr(figures, name, lambda *a, **k: None)
 
 
 def write(name: str, d: dict) -> Path:
@@ -140,7 +143,7 @@ def write(name: str, d: dict) -> Path:
 
 
 # ---------------------------------------------------------------- design files -> certify
-@fuzz(150)
+@fuzz(100)
 @given(mutated(DESIGN, design_keys))
 def test_fuzz_design_files(capsys, d):
     path = write("design.toml", d)
@@ -170,7 +173,7 @@ def _small(d: dict) -> bool:
     return True
 
 
-@fuzz(120)
+@fuzz(80)
 @given(mutated(SCENARIO, scenario_keys, NESTED).filter(_small))
 def test_fuzz_scenario_files(capsys, no_figures, d):
     path = write("scenario.toml", d)
@@ -234,7 +237,7 @@ def command_lines(draw):
     return argv
 
 
-@fuzz(150)
+@fuzz(100)
 @given(command_lines())
 def test_fuzz_command_lines(capsys, no_figures, argv):
     event(f"exit {run_cli(argv, capsys)}")

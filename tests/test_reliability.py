@@ -34,6 +34,16 @@ def cli(capsys, *argv, entry=main):
     return rc, out, err
 
 
+@pytest.fixture(autouse=True)
+def no_figures(monkeypatch):
+    """Figures 3-9 (tested in test_scenarios_cli and test_experiment) are most of a short run's time."""
+    import thrust_nmpc.cli.run as run
+    import thrust_nmpc.reports.figures as figures
+    monkeypatch.setattr(run, "_figures", lambda *a, **k: None)
+    for name in ("fig4_positions", "fig5_inputs", "fig6_compute"):
+        monkeypatch.setattr(figures, name, lambda *a, **k: None)
+
+
 def scenario_file(tmp_path, name, text):
     p = tmp_path / name
     p.write_text(text)
@@ -112,7 +122,7 @@ def test_3_ctrl_c_stops_the_whole_command_in_process(tmp_path, capsys, monkeypat
     assert calls["n"] == 8                                           # nothing ran after the interrupt
     assert "running Scenario 3" not in err and "printed P" not in err
     part = pd.read_csv(tmp_path / "scenario1.csv")
-    assert part["k"].iloc[:-1].tolist() == [0, 1] and part["status"].iloc[-1] == "interrupted"
+    assert part["k"].tolist() == [0, 1, 2] and part["status"].iloc[-1] == "interrupted"       # k = 2 interrupted
     assert pd.read_csv(tmp_path / "table_v.csv")["scenario"].tolist() == ["Scenario 4"]
     assert not (tmp_path / "scenario3.csv").exists()
     man = json.loads((tmp_path / "thrust_nmpc-manifest.json").read_text())
@@ -252,25 +262,30 @@ def test_6_sweep_uses_the_command_line_settings(tmp_path, capsys, monkeypatch):
 
 
 # ---------------------------------------------------------------- 7. solves from far away, or says why not
-@pytest.mark.parametrize("policy", ["stop", "local", "shift"])
-def test_7_far_states(tmp_path, capsys, policy):
-    """u-NMPC (Scenario 3's design) from y = 5 m solves at once with every policy; NMPC-t from
-    y = 5 m says that x0 is outside its feasible set, and why the policy cannot act."""
+def test_7_u_nmpc_from_5_m_solves(tmp_path, capsys):
+    """u-NMPC (Scenario 3's design) from y = 5 m: solved at k = 0 (a restart from a perturbed start
+    leaves the saddle of the symmetric cold start); the failure policy is never needed."""
     far3 = scenario_file(tmp_path, "far3.toml", 'base = "scenario3.toml"\nx0 = [0.0, 5.0, 0.0, 0.0, 0.0, 0.0]\n')
-    far1 = scenario_file(tmp_path, "far1.toml", 'base = "scenario1.toml"\nx0 = [0.0, 5.0, 0.0, 0.0, 0.0, 0.0]\n')
-    rc, _, err = cli(capsys, "run", far3, "--steps", 1, "--on-failure", policy, "--out", tmp_path / "u", "--mode",
-                     "persistent", "--quiet")
+    rc, _, err = cli(capsys, "run", far3, "--steps", 2, "--out", tmp_path, "--mode", "persistent", "--quiet")
     assert rc == 0, err
-    log = pd.read_csv(tmp_path / "u" / "far3.csv")
+    log = pd.read_csv(tmp_path / "far3.csv")
     assert (log["action"].iloc[:-1] == "mpc").all() and log["status"].iloc[0] in ("optimal", "acceptable")
-    rc, _, err = cli(capsys, "run", far1, "--steps", 1, "--on-failure", policy, "--out", tmp_path / "t", "--mode",
-                     "persistent", "--quiet", "--no-variant")
+
+
+@pytest.mark.parametrize("policy", ["stop", "local", "shift"])
+def test_7_nmpc_t_from_5_m_says_why(tmp_path, capsys, policy):
+    """NMPC-t from y = 5 m: the message says that x0 is outside its feasible set (a reachability
+    proof, not an opaque "maxIterations"), and why the policy cannot act; nothing is applied.
+    (max_iter 60 only makes the failing solve short.)"""
+    far1 = scenario_file(tmp_path, "far1.toml", 'base = "scenario1.toml"\nx0 = [0.0, 5.0, 0.0, 0.0, 0.0, 0.0]\n')
+    rc, _, err = cli(capsys, "run", far1, "--steps", 1, "--on-failure", policy, "--out", tmp_path, "--mode",
+                     "persistent", "--quiet", "--no-variant", "--solver-option", "max_iter=60")
     assert rc == 1
     assert "the state is outside the feasible set of NMPC-t for N = 5 and X_f" in err
     why = {"stop": "STOPPED", "local": "the 'local' policy cannot act: the state is outside X_f",
            "shift": "the 'shift' policy cannot act: no input of a converged plan is left"}[policy]
     assert why in err
-    log = pd.read_csv(tmp_path / "t" / "far1.csv")
+    log = pd.read_csv(tmp_path / "far1.csv")
     assert log["action"].iloc[0] == "stop (solve failed)" and np.isnan(log["T"].iloc[0])   # nothing applied
 
 

@@ -119,11 +119,18 @@ def run(args) -> int:
     _check_solver_options(sc for _, sc, _ in runs)
     if args.min_horizon:
         from ..analysis.feasibility import minimal_feasible_horizon
+        rc = EXIT_OK
         for _, sc, _ in runs:
-            if sc.controller == "nmpc-t":
-                n = minimal_feasible_horizon(sc, solver=sc.settings.solver, solver_options=sc.settings.solver_options)
+            if sc.controller != "nmpc-t":
+                print(f"{sc.name}: {sc.controller} has no terminal constraint; Remark 2's horizon applies to NMPC-t only")
+                continue
+            n = minimal_feasible_horizon(sc, solver=sc.settings.solver, solver_options=sc.settings.solver_options)
+            if n is None:
+                print(f"{sc.name}: no N_T <= 50 is feasible from x0 = {sc.x0.tolist()} (every first problem failed)")
+                rc = EXIT_FAILED
+            else:
                 print(f"{sc.name}: smallest feasible N_T from x0 = {sc.x0.tolist()} is {n}")
-        return EXIT_OK
+        return rc
     out = OutputDir(args.out or "out/scenarios", "run " + " ".join(args.which),
                     expect=[f"{stem}.csv" for stem, _, _ in runs] + TABLE_V_FILES + FIGURES_3_6)
     results, rows, rc = [], [], EXIT_OK
@@ -180,8 +187,9 @@ def _one(sc, paper, out, csv_name, args, rows, steps=None):
     except RunInterrupted as exc:
         part = exc.partial
         if part is not None:
-            log_ = pd.concat([part.log, pd.DataFrame([{"action": "interrupted", "status": "interrupted"}])],
-                             ignore_index=True)
+            k = int(part.log["k"].max()) + 1 if len(part.log) else 0        # the step Ctrl-C stopped
+            mark = {"k": k, "t": k * sc.design.spec.vehicle.dt, "action": "interrupted", "status": "interrupted"}
+            log_ = pd.concat([part.log, pd.DataFrame([mark])], ignore_index=True)
             log_.to_csv(out.file(csv_name), index=False)
         raise
     csv = out.file(csv_name)
