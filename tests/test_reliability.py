@@ -166,21 +166,38 @@ def test_3_sigint_to_the_command(tmp_path):
     assert pd.read_csv(tmp_path / "table_v.csv")["scenario"].tolist() == ["Scenario 4"]
 
 
+def _sigint_during(call, delay: float):
+    """Run ``call`` with a SIGINT sent to this process after ``delay`` s if it is still running
+    (never after it returned: a stray Ctrl-C would stop the test session)."""
+    running = threading.Event()
+    running.set()
+    lock = threading.Lock()
+
+    def fire():
+        with lock:
+            if running.is_set():
+                os.kill(os.getpid(), signal.SIGINT)
+
+    timer = threading.Timer(delay, fire)
+    timer.start()
+    try:
+        return call()
+    finally:
+        with lock:
+            running.clear()
+        timer.cancel()
+
+
 @pytest.mark.parametrize("solver", ["casadi_ipopt", "casadi_fatrop"])
 def test_3_sigint_inside_a_casadi_solve_is_not_lost(capfd, solver):
     """CasADi catches Ctrl-C inside its solvers (IPOPT ends as NonIpopt_Exception_Thrown, fatrop goes
     on iterating): here it is a KeyboardInterrupt, not a failed step.  A long solve: Scenario 2's
-    N = 153 from y = 5 m."""
+    N = 153 from y = 5 m (fatrop runs to its iteration limit, about 2 s, before it returns)."""
     sc = load_scenario("2")[0]
-    opt = {"fatrop.max_iter": 300} if "fatrop" in solver else {"max_iter": 5000}     # fatrop: ~1.5 s
+    opt = {"fatrop.max_iter": 400} if "fatrop" in solver else {"max_iter": 5000}
     s = NMPCSolver(NMPCProblem(sc.design), solver, opt, mode="persistent", restarts=0)
-    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            s.solve([0, 5, 0, 0, 0, 0], 0.0)
-    finally:
-        timer.cancel()
+    with pytest.raises(KeyboardInterrupt):
+        _sigint_during(lambda: s.solve([0, 5, 0, 0, 0, 0], 0.0), 0.2)
     assert "Traceback" not in "".join(capfd.readouterr())
 
 
@@ -189,17 +206,12 @@ def test_3_sigint_in_rebuild_mode_is_not_lost(capfd):
     callbacks is dropped by Python ("Exception ignored"), and Pyomo's cyipopt interface logs a
     traceback for one inside the solve.  Under the CLI's interrupt watch the closed loop stops at the
     next step with the partial result, and no traceback is printed."""
-    from thrust_nmpc.simulation import interrupts
     from thrust_nmpc.errors import RunInterrupted
+    from thrust_nmpc.simulation import interrupts
     sc = load_scenario("2")[0].with_settings(mode="rebuild")
-    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
     with interrupts.watching():
-        timer.start()
-        try:
-            with pytest.raises(RunInterrupted) as info:
-                run_closed_loop(sc, options=RunOptions(steps=30))
-        finally:
-            timer.cancel()
+        with pytest.raises(RunInterrupted) as info:
+            _sigint_during(lambda: run_closed_loop(sc, options=RunOptions(steps=30)), 0.5)
         assert not interrupts.requested()                          # handled once
     assert len(info.value.partial.log) < 30
     assert "Traceback" not in "".join(capfd.readouterr())
