@@ -268,3 +268,24 @@ def test_fuzz_degenerate_gains(a, b, m):
         return
     event("certificate")
     assert all(math.isfinite(v) for v in (d.c, d.gamma, d.gamma2, d.N0, d.delta, d.rho))
+
+
+# ---------------------------------------------------------------- what the fuzz found, kept as plain cases
+@pytest.mark.parametrize("extra,words", [
+    ({"design": {"base": "table_iv_u_nmpc.toml", "N": 3, "K1": -6.844954836732937e-279}}, "numerically degenerate"),
+    ({"plant": {"seed": 2.5}}, "seed=2.5 must be an integer >= 0"),
+    ({"plant": {"seed": -1}}, "seed=-1 must be an integer >= 0"),
+    ({"plant": {"noise_std": "abc"}}, "[plant]"),
+    ({"plant": {"noise_std": [0.1, 0.2]}}, "[plant]"),
+    ({"plant": {"rtol": 0}}, "rtol=0 must be > 0"),
+    ({"plant": {"yaw_model": "local"}}, "[plant]: yaw_model='local' is not one of"),
+])
+def test_fuzz_findings(capsys, no_figures, extra, words):
+    path = write("finding.toml", {**SCENARIO, **extra})
+    assert run_cli(["run", path, "--steps", 1, "--out", _TMP / "f", "--quiet"], capsys) == 2
+    try:
+        load_scenario(path)
+    except ThrustNMPCError as exc:
+        assert words in str(exc), str(exc)
+    else:
+        raise AssertionError("accepted")
