@@ -147,8 +147,10 @@ def test_3_ctrl_c_in_the_sweep_is_not_a_failed_point(tmp_path, capsys, monkeypat
 
 
 def test_3_sigint_to_the_command(tmp_path):
-    """A real SIGINT to ``thrust-nmpc run 4 1 3`` once Scenario 1's progress appears."""
-    exe = [sys.executable, "-m", "thrust_nmpc.cli", "run", "4", "1", "3", "--out", str(tmp_path), "--mode", "persistent"]
+    """A real SIGINT to ``thrust-nmpc run 4 1 3`` once Scenario 1's progress appears (300 steps in
+    rebuild mode, several seconds: the interrupt lands inside Scenario 1 even when this process
+    reads the progress late on a loaded machine)."""
+    exe = [sys.executable, "-m", "thrust_nmpc.cli", "run", "4", "1", "3", "--out", str(tmp_path), "--steps", "300"]
     p = subprocess.Popen(exe, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen = []
     for line in p.stderr:
@@ -162,7 +164,7 @@ def test_3_sigint_to_the_command(tmp_path):
     assert "Traceback" not in err and "interrupted" in err
     assert "running Scenario 3" not in err
     part = pd.read_csv(tmp_path / "scenario1.csv")
-    assert part["status"].iloc[-1] == "interrupted" and len(part) >= 4
+    assert part["status"].iloc[-1] == "interrupted" and 3 <= part["k"].iloc[-1] < 300, part.tail(3)
     assert pd.read_csv(tmp_path / "table_v.csv")["scenario"].tolist() == ["Scenario 4"]
 
 

@@ -133,6 +133,9 @@ def _scenario(data: dict, path) -> tuple[Scenario, dict]:
     paper = data.get("paper", {})
     if not isinstance(paper, dict) or set(paper) - PAPER_RUN_KEYS:
         raise ParameterError(f"{path}: [paper] has unknown keys; allowed: {sorted(PAPER_RUN_KEYS)}")
+    for key, v in paper.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ParameterError(f"{path}: [paper] {key}={v!r} must be a number (a value printed in the paper)")
     controller = data["controller"]
     if controller not in CONTROLLERS:
         raise ParameterError(f"{path}: controller={controller!r} is not one of {CONTROLLERS}")
