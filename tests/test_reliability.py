@@ -190,6 +190,7 @@ def _sigint_during(call, delay: float):
         timer.cancel()
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 @pytest.mark.parametrize("solver", ["casadi_ipopt", "casadi_fatrop"])
 def test_3_sigint_inside_a_casadi_solve_is_not_lost(capfd, solver):
     """CasADi catches Ctrl-C inside its solvers (IPOPT ends as NonIpopt_Exception_Thrown, fatrop goes
@@ -203,6 +204,7 @@ def test_3_sigint_inside_a_casadi_solve_is_not_lost(capfd, solver):
     assert "Traceback" not in "".join(capfd.readouterr())
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")   # the drop this test is about
 def test_3_sigint_in_rebuild_mode_is_not_lost(capfd):
     """Rebuild mode builds a Pyomo model every step: a SIGINT that lands in one of its weakref
     callbacks is dropped by Python ("Exception ignored"), and Pyomo's cyipopt interface logs a
