@@ -222,15 +222,11 @@ class _Compiled:
             self.iu = np.array([[i * st + nx + l for l in range(nu)] for i in range(N)])
 
     def _finite_at(self, w, pval) -> bool:
-        """f, ∇f, g and ∂g/∂w are finite at (w, p) (CasADi's own evaluation functions of the NLP)."""
+        """The objective is finite at (w, p) (CasADi's own evaluation of the NLP's f: a NaN or inf in
+        w reaches it, as it sums squares of every state and input; one call, a few % of a solve)."""
         if self._checks is None:
-            self._checks = [self.solver.get_function(n) for n in ("nlp_f", "nlp_grad_f", "nlp_jac_g")]
-        for fn in self._checks:
-            out = fn(w, pval)
-            for v in (out if isinstance(out, (tuple, list)) else [out]):
-                if not np.isfinite(np.asarray(v.nonzeros(), float)).all():
-                    return False
-        return True
+            self._checks = self.solver.get_function("nlp_f")
+        return bool(np.isfinite(float(self._checks(w, pval))))
 
     def param_index(self, param) -> int:
         """Position of a Pyomo mutable parameter in the NLP parameter vector."""
