@@ -77,10 +77,18 @@ def _plant(data: dict, path) -> PlantSettings | None:
     table = data["plant"]
     if not isinstance(table, dict):
         raise ParameterError(f"{path}: plant={table!r} must be a table")
+    seed = table.get("seed", 0)                  # checked here too: the plant hands it to numpy
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"{path}[plant]: seed={seed!r} must be an integer >= 0")
+    for key in ("rtol", "atol"):
+        v = table.get(key, 1.0)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and not v > 0:
+            raise ParameterError(f"{path}[plant]: {key}={v!r} must be > 0 (an integration tolerance)")
     try:
         return PlantSettings(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()})
-    except TypeError as exc:
-        raise ParameterError(f"{path}[plant]: {exc}") from None
+    except (TypeError, ValueError) as exc:       # e.g. noise_std that is not three numbers
+        msg = str(exc)
+        raise ParameterError(msg if msg.startswith(str(path)) else f"{path}[plant]: {msg}") from None
 
 
 def _constraints(data: dict, path) -> StateConstraints | None:
@@ -128,6 +136,9 @@ def _scenario(data: dict, path) -> tuple[Scenario, dict]:
     paper = data.get("paper", {})
     if not isinstance(paper, dict) or set(paper) - PAPER_RUN_KEYS:
         raise ParameterError(f"{path}: [paper] has unknown keys; allowed: {sorted(PAPER_RUN_KEYS)}")
+    for key, v in paper.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ParameterError(f"{path}: [paper] {key}={v!r} must be a number (a value printed in the paper)")
     controller = data["controller"]
     if controller not in CONTROLLERS:
         raise ParameterError(f"{path}: controller={controller!r} is not one of {CONTROLLERS}")

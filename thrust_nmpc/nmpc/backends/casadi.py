@@ -17,7 +17,14 @@ Two ways in:
   work as for Pyomo's own solvers.
 
 Install with ``pip install thrust_nmpc[casadi]`` (or ``pip install casadi``); casadi itself is
-imported only when a model is converted.
+imported only when a model is converted.  Options are checked when the backend or the plugin's
+conversion is built (:mod:`.options`).
+
+**Ctrl-C.**  CasADi's IPOPT interface catches the KeyboardInterrupt that Python's SIGINT handler
+raises during a solve and ends the solve as "NonIpopt_Exception_Thrown"; its fatrop interface
+catches it and goes on iterating.  Either way the interrupt would be lost (a failed step, or none).
+Each solve here therefore runs under :func:`_interruptible`, which notes a SIGINT and raises
+KeyboardInterrupt once CasADi returns: Ctrl-C stops the command on these paths as on the others.
 
 The conversion (:class:`CasadiNLP`) is the one every compiled path uses, also the SQP paths of
 :mod:`.casadi_sqp` (``casadi_sqp``, ``casadi_sqp_rti``), which only order the constraint rows in
@@ -30,7 +37,10 @@ own operation.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import signal
+import threading
 import time
 from collections import OrderedDict, namedtuple
 
@@ -45,8 +55,9 @@ from pyomo.opt import Solution, SolverFactory, SolverResults, SolverStatus, Term
 from ..defaults import FATROP, ipopt_options
 from ..problem import NMPCProblem
 from ..pyomo_model import build_model
-from ..result import SUCCESS, SolveResult, status_from_name
+from ..result import SUCCESS, SolveResult, fatrop_status, status_from_name
 from ..warmstart import cold_start, shift_plan, shift_sequence
+from .options import validated_options
 
 _CASADI = importlib.util.find_spec("casadi") is not None
 ca = None
@@ -61,6 +72,33 @@ def _casadi():
         import casadi
         ca = casadi
     return ca
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """Run a CasADi solve so that Ctrl-C is not lost (module doc): yields a flag object whose
+    ``hit`` is True when SIGINT arrived; the caller raises KeyboardInterrupt after the solve.  Only
+    in the main thread and only over a Python-level SIGINT handler (otherwise nothing changes)."""
+    flag = type("Interrupt", (), {"hit": False})()
+    prev = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    if not callable(prev):
+        yield flag
+        return
+
+    def handler(signum, frame):
+        flag.hit = True
+        prev(signum, frame)
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, prev)
+
+
+def _raise_if_interrupted(flag) -> None:
+    if flag.hit:
+        raise KeyboardInterrupt("Ctrl-C during a CasADi solve")
 
 
 class _ToCasadi(ExpressionValueVisitor):
@@ -381,11 +419,19 @@ class CompiledNLP:
             raise ValueError("casadi_fatrop needs a thrust_nmpc NMPC model (stage-wise x, u)")
         self.model, self.plugin = model, plugin
         self.solver = self.make_solver(plugin, dict(options), warm)
+        self._checks = None
         self.call = FastCall(self.solver)
         a = self.call.arg                 # nlpsol inputs: x0 p lbx ubx lbg ubg lam_x0 lam_g0
         a[2][:], a[3][:], a[4][:], a[5][:] = nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg
         self.ready()
         self.compile_s = time.perf_counter() - t0
+
+    def _finite_at(self, w, pval) -> bool:
+        """The objective is finite at (w, p) (CasADi's own evaluation of the NLP's f: a NaN or inf in
+        w reaches it, as it sums squares of every state and input; one call, a few % of a solve)."""
+        if self._checks is None:
+            self._checks = self.solver.get_function("nlp_f")
+        return bool(np.isfinite(float(self._checks(w, pval))))
 
     def ready(self) -> None:
         """Hook after the solver's FastCall exists (subclasses bind checks to its outputs)."""
@@ -414,9 +460,18 @@ class CompiledNLP:
     def solve(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
         """One solve from the start ``w0`` (and multipliers) with parameters ``pval`` (ordered as
         ``nlp.param_objs``)."""
+        if self.plugin == "fatrop" and not self._finite_at(w0, pval):
+            # fatrop does not stop on a NaN or inf at its start (it loops in its first iteration): not called
+            return NLPSolution(False, "numerical_error", np.asarray(w0, float), np.zeros(len(self.nlp.lbg)),
+                               np.zeros(len(w0)), float("nan"), 0,
+                               "the NLP functions are not finite at the start point (fatrop not called)", {})
         st, w, f, _, lam_x, lam_g = self.run(self.call, w0, pval, lam_g0, lam_x0)
         name = str(st.get("return_status", ""))
-        status = status_from_name(name, bool(st.get("success", False)))
+        if self.plugin == "fatrop" and name.lstrip("-").isdigit():      # fatrop reports its flag as a number
+            word, status = fatrop_status(name)
+            name = f"fatrop: {word} ({name})"
+        else:
+            status = status_from_name(name, bool(st.get("success", False)))
         return NLPSolution(status in SUCCESS, status, w, lam_g, lam_x, f, int(st.get("iter_count", -1)), name, st)
 
 
@@ -431,6 +486,7 @@ class CompiledBackend:
             raise ValueError(f"CompiledBackend serves casadi_ipopt and casadi_fatrop, not {solver!r}")
         from ..solverfactory import get_solver
         get_solver(solver)                  # availability, with the usual message
+        options = validated_options(solver, options)
         t0 = time.perf_counter()
         self.problem = problem
         self.vehicle = problem.design.spec.vehicle
@@ -502,9 +558,12 @@ class CompiledBackend:
         w0, lg, lx = self._start(x, psi, guess)
         t1 = time.perf_counter()
         try:
-            sol = self.compiled.solve(w0, pval, lg, lx)
+            with _interruptible() as interrupt:
+                sol = self.compiled.solve(w0, pval, lg, lx)
         except Exception as exc:        # a crashed solve is reported, never used
+            _raise_if_interrupted(interrupt)
             return self._crashed(exc, t1 - t0, time.perf_counter() - t1)
+        _raise_if_interrupted(interrupt)
         return self._result(sol, x, t1 - t0, time.perf_counter() - t1)
 
 
@@ -535,7 +594,7 @@ class CasadiSolver:
         key = id(model)
         c = self._cache.get(key)
         if c is None or c.model is not model:
-            c = self.compiled_class(model, self.plugin, dict(self.options))
+            c = self.compiled_class(model, self.plugin, validated_options(f"casadi_{self.plugin}", self.options))
             self._cache[key] = c
             while len(self._cache) > self.CACHE_SIZE:
                 self._cache.popitem(last=False)
@@ -547,18 +606,22 @@ class CasadiSolver:
         w0, pval = c.nlp.model_values()
         t0 = time.perf_counter()
         try:
-            sol = c.solve(w0, pval)
+            with _interruptible() as interrupt:
+                sol = c.solve(w0, pval)
             ok, status, w, fval, iters, message = sol.ok, sol.status, sol.w, sol.f, sol.iterations, sol.message
         except Exception as exc:
             ok, status, w, fval, iters, message = False, "crashed", w0, float("nan"), -1, f"{type(exc).__name__}: {exc}"
+        _raise_if_interrupted(interrupt)
         wall = time.perf_counter() - t0
         res = SolverResults()
         res.solver.name = f"casadi_{self.plugin}"
         res.solver.wallclock_time = wall
         res.solver.message = message
-        tc = {"optimal": TerminationCondition.optimal, "acceptable": TerminationCondition.feasible,
-              "infeasible": TerminationCondition.infeasible,
-              "max_iterations": TerminationCondition.maxIterations}.get(status, TerminationCondition.error)
+        TC = TerminationCondition       # the inverse of solverfactory's map: the same status on both paths
+        tc = {"optimal": TC.optimal, "acceptable": TC.feasible, "infeasible": TC.infeasible,
+              "max_iterations": TC.maxIterations, "max_time": TC.maxTimeLimit, "diverging": TC.unbounded,
+              "restoration_failed": TC.noSolution, "numerical_error": TC.solverFailure, "stopped": TC.userInterrupt,
+              "invalid_option": TC.invalidProblem}.get(status, TC.error)
         res.solver.termination_condition = tc
         res.solver.status = SolverStatus.ok if ok else SolverStatus.warning
         res.problem.upper_bound = fval

@@ -30,6 +30,7 @@ from ..problem import NMPCProblem
 from ..pyomo_model import build_model
 from ..result import SUCCESS, SolveResult, ipopt_status
 from ..warmstart import cold_start, shift_plan, shift_sequence
+from .options import validated_options
 
 
 class _Callbacks:
@@ -135,8 +136,10 @@ class PynumeroBackend:
     name = "pynumero-cyipopt"
 
     def __init__(self, problem: NMPCProblem, solver: str = "cyipopt", options: dict | None = None):
+        from ..solverfactory import get_solver
+        get_solver("cyipopt")               # availability (cyipopt and PyNumero's ASL library), with the usual message
         self.problem = problem
-        self.options = ipopt_options(True, options)
+        self.options = ipopt_options(True, validated_options(solver, options))
         d = problem.design
         self.vehicle = d.spec.vehicle
         N = problem.N
