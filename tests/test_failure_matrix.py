@@ -87,8 +87,8 @@ class _Crashing:
 
 def _crash(ctrl):
     b = ctrl.solver.backend
-    if hasattr(b, "compiled"):                 # CasADi, compiled once
-        b.compiled.solver = _Crashing(b.compiled.solver, "__call__")
+    if hasattr(b, "compiled"):                 # CasADi, compiled once (its solver called through a buffer)
+        b.compiled = _Crashing(b.compiled, "solve")
     elif hasattr(b, "prob"):                   # PyNumero + cyipopt
         b.prob = _Crashing(b.prob, "solve")
     else:                                      # SolverFactory (rebuild, pyomo-persistent)
@@ -182,5 +182,5 @@ def test_failure_matrix(s3, monkeypatch, caplog, mode, solver, failure, policy):
     first = [r.getMessage() for r in caplog.records if f"solve failed at step {fails_from}" in r.getMessage()]
     assert first, [r.getMessage() for r in caplog.records]
     action = infos[fails_from].action
-    assert {"local (solve failed)": "applying u_loc (22)", "shift (solve failed)": "applying the next input",
+    assert {"local (solve failed)": "applying the local controller", "shift (solve failed)": "applying the next input",
             "stop (solve failed)": "solve failed"}[action] in first[0]

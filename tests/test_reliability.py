@@ -129,19 +129,50 @@ def test_3_ctrl_c_stops_the_whole_command_in_process(tmp_path, capsys, monkeypat
     assert man["runs"][-1]["status"] == "interrupted"
 
 
-def test_3_ctrl_c_in_the_sweep_is_not_a_failed_point(tmp_path, capsys, monkeypatch):
-    """Ctrl-C inside the robustness sweep: the points before it are written (marked), the
-    interrupted point is not recorded as "not stabilized", no summary is written, exit 130."""
+@pytest.fixture()
+def threads_campaign(monkeypatch):
+    """The sweep's campaigns on an in-process Dask client (threads): spies and injected Ctrl-C in
+    this process reach the tasks.  Returns the campaigns the command ran."""
+    from distributed import Client
+
+    from thrust_nmpc.campaigns import engine
+    real = engine.run_campaign
+    seen = []
+    client = Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0")
+
+    def run(campaign, out, **kw):
+        seen.append(campaign)
+        kw.pop("scheduler", None), kw.pop("workers", None)
+        return real(campaign, out, client=client, **kw)
+
+    monkeypatch.setattr(engine, "run_campaign", run)
+    yield seen
+    client.close()
+
+
+def test_3_ctrl_c_in_the_sweep_is_not_a_failed_point(tmp_path, capsys, monkeypatch, threads_campaign):
+    """Ctrl-C inside the robustness sweep (here: after its second point is in): the finished points
+    are written (marked), the interrupted point is not recorded as "not stabilized", no summary is
+    written, exit 130."""
+    from thrust_nmpc.campaigns import engine
     from thrust_nmpc.simulation import robustness
     pts = robustness.sweep_points()[:3]
     monkeypatch.setattr(robustness, "sweep_points", lambda *a, **k: pts)
-    calls = _interrupt_at(monkeypatch, 2 * 3 + 2 * 3 + 2)            # experiment (2 x 3 steps), 2 points, then k = 1
-    rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 3, "--out", tmp_path, "--mode", "persistent",
-                     "--quiet")
-    assert rc == 130 and calls["n"] == 14
+    real = engine.run_campaign
+
+    def interrupting(campaign, out, progress=None, **kw):
+        def prog(p):
+            if progress is not None:
+                progress(p)
+            if p.done >= 2:
+                raise KeyboardInterrupt
+        return real(campaign, out, progress=prog, window=1, **kw)
+
+    monkeypatch.setattr(engine, "run_campaign", interrupting)
+    rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 3, "--out", tmp_path, "--mode", "persistent")
+    assert rc == 130, err
     done = pd.read_csv(tmp_path / "robustness_points.csv")
-    assert len(done) == 2 and done["interrupted_sweep"].all()
-    assert "[sweep 2/6]" in err and "[sweep 3/6]" not in err
+    assert 2 <= len(done) < 6 and done["interrupted_sweep"].all() and done["stabilized"].notna().all()
     assert not (tmp_path / "robustness.csv").exists() and not (tmp_path / "robustness.md").exists()
     assert (tmp_path / "experiment_table.csv").exists()
 
@@ -240,8 +271,8 @@ def test_4_acceptable_counts_the_same_on_every_path(s3):
 
 # ---------------------------------------------------------------- 5. delay compensation on and off
 def test_5_delay_compensation_can_be_switched_off_and_on(tmp_path, capsys):
-    on = scenario_file(tmp_path, "on.toml", 'base = "experiment-u-nmpc.toml"\ndelay_compensation = true\nsteps = 2\n')
-    off = scenario_file(tmp_path, "off.toml", 'base = "experiment-u-nmpc.toml"\nsteps = 2\n')
+    on = scenario_file(tmp_path, "on.toml", 'base = "experiment-u-nmpc-paper.toml"\ndelay_compensation = true\nsteps = 2\n')
+    off = scenario_file(tmp_path, "off.toml", 'base = "experiment-u-nmpc-paper.toml"\nsteps = 2\n')
     cases = [(on, [], 1), (on, ["--no-delay-compensation"], 0), (off, [], 0), (off, ["--delay-compensation"], 1)]
     for f, flags, expect in cases:
         out = tmp_path / f"o-{f.stem}-{len(flags)}"
@@ -254,7 +285,7 @@ def test_5_delay_compensation_can_be_switched_off_and_on(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------- 6. the sweep honours the command line
-def test_6_sweep_uses_the_command_line_settings(tmp_path, capsys, monkeypatch):
+def test_6_sweep_uses_the_command_line_settings(tmp_path, capsys, monkeypatch, threads_campaign):
     from thrust_nmpc.simulation import robustness
     pts = robustness.sweep_points()[:2]
     monkeypatch.setattr(robustness, "sweep_points", lambda *a, **k: pts)
@@ -267,13 +298,13 @@ def test_6_sweep_uses_the_command_line_settings(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(robustness, "run_closed_loop", spy)
     rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 4, "--out", tmp_path, "--mode", "persistent",
-                     "--solver-option", "tol=1e-8", "--on-failure", "shift", "--quiet")
+                     "--solver-option", "tol=1e-8", "--on-failure", "shift")
     assert rc == 0, err
-    assert len(seen) == 4
+    assert len(threads_campaign) == 1 and len(threads_campaign[0].tasks) == 4 and len(seen) == 4
     for settings, steps in seen:
         assert steps == 4 and settings.mode == "persistent" and settings.solver == "cyipopt"
         assert settings.solver_options == {"tol": 1e-8} and settings.on_failure == "shift"
-    assert [ln.split("]")[0] for ln in err.splitlines() if ln.startswith("[sweep")] == [f"[sweep {i}/4" for i in range(1, 5)]
+    assert sum(ln.startswith("[sweep ") for ln in err.splitlines()) >= 4          # a progress line per point
     assert len(pd.read_csv(tmp_path / "robustness_points.csv")) == 4
 
 
