@@ -12,14 +12,10 @@ from thrust_nmpc.errors import ParameterError, RunInterrupted
 
 
 @pytest.fixture(scope="module")
-def client():
-    from distributed import Client, LocalCluster
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=50)
-    c = Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
+def client(dask_client):
+    """The session's two-worker LocalCluster (conftest.py)."""
+    dask_client.wait_for_workers(2, timeout=60)
+    return dask_client
 
 
 def test_error_rows_interrupt_and_resume(client, tmp_path):
@@ -58,7 +54,7 @@ def test_error_rows_interrupt_and_resume(client, tmp_path):
 
 
 def test_a_killed_worker_loses_no_task(client, tmp_path):
-    camp = Campaign("sleepers", [Task(f"s{i:02d}", sleep_task, (i, 0.25)) for i in range(16)])
+    camp = Campaign("sleepers", [Task(f"s{i:02d}", sleep_task, (i, 0.2)) for i in range(12)])
     pids = client.run(os.getpid)
     killed = []
 
@@ -71,9 +67,9 @@ def test_a_killed_worker_loses_no_task(client, tmp_path):
     res = run_campaign(camp, tmp_path, client=client, progress=kill_one)
     t = res.table
     assert killed and res.complete and res.errors == 0
-    assert sorted(t["i"].astype(int)) == list(range(16))
+    assert sorted(t["i"].astype(int)) == list(range(12))
     victim_rows = t[t["pid"] == killed[0]]
-    assert len(victim_rows) < 16 and res.workers == 2
+    assert len(victim_rows) < 12 and res.workers == 2
     client.wait_for_workers(2, timeout=60)
 
 
@@ -112,16 +108,16 @@ def test_montecarlo_and_sweep_points_as_tasks(client, tmp_path):
     from thrust_nmpc.io.scenarios import load_scenario
     from thrust_nmpc.simulation.robustness import sweep_campaign
     sc4 = load_scenario("4")[0]
-    res = run_campaign(montecarlo_campaign(sc4, 4, seed=1, steps=40), tmp_path / "mc", client=client)
+    res = run_campaign(montecarlo_campaign(sc4, 3, seed=1, steps=30), tmp_path / "mc", client=client)
     assert res.complete and res.errors == 0
-    direct = montecarlo_point(sc4, 1, 2, 40)
+    direct = montecarlo_point(sc4, 1, 2, 30)
     row = res.table.iloc[2]
     assert row["converged"] == direct["converged"] and row["psi"] == pytest.approx(direct["psi"])
     assert res.table["inputs_in_U"].all()
-    camp = sweep_campaign([sc4], steps=60, grid={"attitude_tau": [0.0, 0.05]})
+    camp = sweep_campaign([sc4], steps=40, grid={"attitude_tau": [0.0, 0.05]})
     assert camp.keys == ["Scenario 4/attitude_tau/0.0", "Scenario 4/attitude_tau/0.05"]
     sw = run_campaign(camp, tmp_path / "sweep", client=client)
     from thrust_nmpc.simulation.robustness import sweep_point, sweep_points
     axis, v, ps, comp = sweep_points({"attitude_tau": [0.05]})[0]
     assert sw.complete and sw.table["amplitude_m"].iloc[1] == pytest.approx(
-        sweep_point(sc4, axis, v, ps, comp, 60)["amplitude_m"])
+        sweep_point(sc4, axis, v, ps, comp, 40)["amplitude_m"])

@@ -17,13 +17,19 @@ NMPC-t by recursive feasibility), telling "infeasible" from "the solver failed".
 * :class:`FeasibilityOracle` — the same verdicts, fast enough for campaigns (a 101 × 101 slice of
   X_N in well under a minute): the phase-1 problem solved by single shooting over the inputs
   (L-BFGS-B on the box U (4), gradients by batched central differences of the prediction model's
-  numpy step, state constraints as a quadratic penalty) from the plan of the previous state of a
-  grid line or ray (``hint``), from the cold start and from perturbed starts; the plan found is
-  re-simulated and checked exactly as above.  Infeasibility is proved by the reachability bound of
-  :class:`~thrust_nmpc.nmpc.reachability.SeparationBound`, tried first with the direction that
-  proved the previous state, then with P·x(N) of the phase-1 minimiser, then by a short search from
-  the starts of :func:`~thrust_nmpc.nmpc.reachability.infeasibility_certificate`.
+  step — in the matrix form of :func:`~thrust_nmpc.nmpc.reachability.affine_structure` when the
+  model has one, in closed form for model (1) —, state constraints as a quadratic penalty) from
+  the plan of the previous state of a grid line or ray (``hint``), from the cold start and from
+  perturbed starts; the plan found is re-simulated and checked exactly as above.  Infeasibility is
+  proved by the reachability bound of :class:`~thrust_nmpc.nmpc.reachability.SeparationBound`
+  (model (1) and the inner-loop-aware model), tried first with the direction that proved the
+  previous state, then with the normal of X_f at x(N) of the phase-1 minimiser, then by a short
+  search from the starts of :func:`~thrust_nmpc.nmpc.reachability.infeasibility_certificate`.
   What is proved and what is not is the same as for :func:`classify_feasibility`.
+
+X_f and the terminal cost are measured by the prediction model's deviation e_x
+(:func:`terminal_values`: x − x_e for model (1), from the offset-free target in the yaw frame for
+the inner-loop-aware model), as the Pyomo problem does.
 """
 
 from __future__ import annotations
@@ -37,8 +43,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.dynamics import acceleration_array
 from ..nmpc.problem import NMPCProblem, check_measurement
-from ..nmpc.prediction import TranslationalModel
-from ..nmpc.reachability import SeparationBound, infeasibility_certificate
+from ..nmpc.reachability import SeparationBound, affine_structure, infeasibility_certificate
 from ..nmpc.solver import NMPCSolver
 from ..nmpc.warmstart import cold_start, perturbed_start
 from ..simulation.scenario import Scenario
@@ -67,6 +72,14 @@ def minimal_feasible_horizon(scenario: Scenario, N_max: int = 50, solver: str = 
     return None
 
 
+def terminal_values(problem: NMPCProblem, X, psi: float) -> np.ndarray:
+    """e_xᵀ P e_x of the states X (..., nx): the terminal cost (9) and the function of X_f (33),
+    with e_x the prediction model's deviation (x − x_e for model (1); from the offset-free target
+    in the yaw frame for the inner-loop-aware model)."""
+    e = problem.model.deviation(np.asarray(X, float), psi)
+    return np.einsum("...i,ij,...j->...", e, problem.P, e)
+
+
 def _phase1(problem: NMPCProblem, x0, psi: float, guess):
     """One phase-1 solve from ``guess``: (value of the re-simulated plan or nan, U, status)."""
     import pyomo.environ as pyo
@@ -87,7 +100,7 @@ def _phase1(problem: NMPCProblem, x0, psi: float, guess):
     X = problem.model.rollout_inputs(x0, U, psi)
     if problem.state_constraints is not None and not problem.state_constraints.contains(X[1:]).all():
         return float("nan"), None, "state_constraints_violated"
-    return float(X[-1] @ problem.P @ X[-1]), U, status
+    return float(terminal_values(problem, X[-1], psi)), U, status
 
 
 def terminal_reachability(design, x0, psi: float, N: int, starts: int = 0) -> tuple[float, np.ndarray]:
@@ -171,7 +184,7 @@ def verify_plan(problem: NMPCProblem, x0, psi: float, U) -> tuple[bool, float, s
     if not veh.contains_input(U).all():
         return False, float("nan"), "an input lies outside U (4)"
     X = problem.model.rollout_inputs(np.asarray(x0, float), U, psi)
-    v = float(X[-1] @ problem.P @ X[-1])
+    v = float(terminal_values(problem, X[-1], psi))
     if problem.state_constraints is not None and not problem.state_constraints.contains(X[1:]).all():
         return False, v, "a predicted state violates the state constraints (21)"
     if not v <= problem.delta:
@@ -218,7 +231,7 @@ class FeasibilityOracle:
         self.lo, self.hi = veh.u_lower, veh.u_upper
         self.bounds = [(float(self.lo[l]), float(self.hi[l])) for _ in range(self.N) for l in range(self.nu)]
         self.penalty, self.fd = float(penalty), float(fd_step)
-        self.bound = SeparationBound(problem, psi) if isinstance(problem.model, TranslationalModel) else None
+        self.bound = SeparationBound(problem, psi) if affine_structure(problem.model) is not None else None
         n = self.N * self.nu
         self._E = np.concatenate([np.zeros((1, n)), np.eye(n) * self.fd, -np.eye(n) * self.fd])
         self.reset()
@@ -232,18 +245,20 @@ class FeasibilityOracle:
     def _values(self, x0, Ub: np.ndarray) -> np.ndarray:
         """Phase-1 objective for a batch of input sequences Ub (B, N, nu)."""
         Xc = self.problem.state_constraints
-        if self.bound is not None and Xc is None:       # the paper's model: x(N) = A^N x0 + Σ B_i a_ψ(u_i)
+        if self.bound is not None and self.bound.Bs is not None and Xc is None:
+            # the paper's model: x(N) = A^N x0 + Σ B_i a_ψ(u_i), X_f centred at x_e = 0
             a = acceleration_array(Ub, self.psi, self.problem.vehicle.g)
             XN = self.bound.AN @ x0 + np.einsum("nij,bnj->bi", self.bound.Bs, a)
-            return np.einsum("bi,ij,bj->b", XN, self.problem.P, XN)
+            return np.einsum("bi,ij,bj->b", XN, self.bound.P, XN)
         X = np.repeat(x0[None], len(Ub), axis=0)
         pen = np.zeros(len(Ub))
+        st, g = (self.bound.st if self.bound is not None else None), self.problem.vehicle.g
         for i in range(self.N):
-            X = self.model.step(X, Ub[:, i], self.psi)
+            X = st.step(X, Ub[:, i], self.psi, g) if st is not None else self.model.step(X, Ub[:, i], self.psi)
             if Xc is not None:
                 viol = np.maximum(0.0, X @ Xc.H.T - Xc.h)
                 pen += (viol ** 2).sum(axis=1)
-        return np.einsum("bi,ij,bj->b", X, self.problem.P, X) + self.penalty * pen
+        return terminal_values(self.problem, X, self.psi) + self.penalty * pen
 
     def _fun(self, x0, target: float):
         def f(u):
@@ -341,5 +356,7 @@ class FeasibilityOracle:
         """P·x(N) of the phase-1 minimiser: the normal of X_f's level set at the closest point found."""
         if U is None:
             return None
+        if self.bound is None:
+            return None
         X = self.model.rollout_inputs(x0, U, self.psi)
-        return self.problem.P @ X[-1]
+        return self.bound.normal(X[-1], x0)

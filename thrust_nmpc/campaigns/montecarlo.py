@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from ..errors import ParameterError
+from .cache import cached_controller
 from .engine import Campaign, Task
 
 POSITION_SPREAD, VELOCITY_SPREAD = 0.1, 0.2
@@ -45,7 +46,8 @@ def montecarlo_point(scenario, seed: int, i: int, steps: int) -> dict:
     d = draw(scenario.x0, seed, i)
     plant = PlantSettings(attitude_tau=d["attitude_tau"], thrust_gain=d["thrust_gain"], delay_steps=d["delay_steps"],
                           yaw0=d["psi"])
-    r = run_closed_loop(scenario.replace(x0=d["x0"], psi=d["psi"]), options=RunOptions(steps=steps, plant=plant))
+    r = run_closed_loop(scenario.replace(x0=d["x0"], psi=d["psi"]), options=RunOptions(steps=steps, plant=plant),
+                        controller=cached_controller(scenario))
     a = assess(r, scenario.design.spec.vehicle)
     return {"sample": int(i), **{c: float(v) for c, v in zip(STATE_COLUMNS, d["x0"])}, "psi": d["psi"],
             "attitude_tau": d["attitude_tau"], "thrust_gain": d["thrust_gain"], "delay_steps": d["delay_steps"],

@@ -1,19 +1,23 @@
 """``thrust-nmpc campaign``: regions of attraction and Monte-Carlo closed loops on Dask.
 
     thrust-nmpc campaign roa scenario1 --slice y,vy --grid 101x101 --out DIR
-    thrust-nmpc campaign roa scenario3 --slice x,y --grid 21x21 --out DIR      # u-NMPC: closed loops + certified set
+    thrust-nmpc campaign roa scenario3 --horizon 12 --slice x,y --grid 21x21 --out DIR   # u-NMPC: closed loops + certified set
+    thrust-nmpc campaign roa experiment-nmpc-t --slice y,vy --grid 41x41 --out DIR    # flight NMPC-t: X_N, augmented state
     thrust-nmpc campaign rays scenario1 --directions 1000 --out DIR [--ellipsoid-samples 1000]
     thrust-nmpc campaign montecarlo scenario3 --samples 10000 --out DIR [--seed 0]
     ... [--scheduler tcp://HOST:8786] [--workers N] [--restart] [--retry-errors]
 
-DESIGN is a scenario file (or packaged name: ``1`` … ``4``, ``scenario3``) or a design file.  For
-NMPC-t the region is X_N (feasibility, :mod:`thrust_nmpc.analysis.regions`); for u-NMPC the
-empirical region (closed loops: ``--steps``, ``--settle``, ``--tol``) beside the certified set
-{V_N <= c_ℓ} of the growth horizon certificate (when it certifies the horizon); for u_loc
-(Scenario 4) the empirical region.  Each campaign writes into its own folder under ``--out``: its
-Parquet parts, ``<name>.parquet`` and ``<name>.csv`` (every point), and the figure.  A second run
-with the same ``--out`` resumes (finished tasks are not recomputed).  Exit codes: 0 done, 1 some
-tasks raised (error rows), 2 bad input, 130 Ctrl-C (what was computed is kept).
+DESIGN is a scenario file (or packaged name: ``1`` … ``4``, ``scenario3``, ``experiment-u-nmpc``)
+or a design file.  For NMPC-t the region is X_N (feasibility, :mod:`thrust_nmpc.analysis.regions`)
+on the prediction model's state (the inner-loop-aware model's attitude, thrust and bias at rest);
+for u-NMPC the empirical region (closed loops on the prediction model itself: ``--steps``,
+``--settle``, ``--tol``, ``--solver``) beside the certified set {V_N <= c_ℓ} of a horizon
+certificate (``--certificate``; when it certifies the horizon), ``--only`` one of them; for u_loc
+(Scenario 4) the empirical region.  Rays span ``--states`` (default the six translational ones).
+Each campaign writes into its own folder under ``--out``: its Parquet parts, ``<name>.parquet``
+and ``<name>.csv`` (every point), and the figure.  A second run with the same ``--out`` resumes
+(finished tasks are not recomputed).  Exit codes: 0 done, 1 some tasks raised (error rows), 2 bad
+input, 130 Ctrl-C (what was computed is kept).
 """
 
 from __future__ import annotations
@@ -74,6 +78,15 @@ def _closed_loop_args(p) -> None:
     p.add_argument("--settle", type=positive_float, default=1.0,
                    help="converged: every state within --tol of rest over the last SETTLE seconds (default 1)")
     p.add_argument("--tol", type=positive_float, default=0.01, help="see --settle (default 0.01)")
+    p.add_argument("--solver", default="auto",
+                   help="solve path of the closed loops and of V_N (persistent mode; default: casadi_sqp for the "
+                        "paper's model, casadi_ipopt for the inner-loop-aware model)")
+    p.add_argument("--certificate", choices=("growth", "optimized", "paper"), default="growth",
+                   help="u-NMPC: the certified set of the growth bound with the design's gains (growth), with the "
+                        "gains and M optimised at the horizon (optimized = tune optimize --bound growth --horizon N), "
+                        "or of the paper's bound (paper: c of (43), certified from N_U of (20))")
+    p.add_argument("--only", choices=("empirical", "certified"), default=None,
+                   help="u-NMPC: compute only the empirical region or only the certified set (default both)")
 
 
 def add_parser(sub) -> None:
@@ -94,6 +107,8 @@ def add_parser(sub) -> None:
     y.add_argument("design", help="scenario or design file (or packaged name)")
     y.add_argument("--directions", type=positive_int, default=200, help="number of random directions (default 200)")
     y.add_argument("--seed", type=int, default=0, help="seed of the directions (default 0)")
+    y.add_argument("--states", type=_names, default=TRANSLATIONAL,
+                   help="states the directions span, the others at rest (default x,y,z,vx,vy,vz)")
     y.add_argument("--r-max", type=positive_float, default=2.0, help="largest radius searched (default 2)")
     y.add_argument("--ray-tol", type=positive_float, default=0.01, help="bisection tolerance (default 0.01)")
     y.add_argument("--ellipsoid-samples", type=int, default=0,
@@ -111,7 +126,26 @@ def add_parser(sub) -> None:
     m.set_defaults(func=run_montecarlo)
 
 
+TRANSLATIONAL = ("x", "y", "z", "vx", "vy", "vz")
+
+
+def _names(text: str) -> tuple[str, ...]:
+    parts = tuple(s.strip() for s in text.split(","))
+    if not all(parts) or len(set(parts)) != len(parts):
+        raise argparse.ArgumentTypeError(f"{text!r} must be distinct state names separated by commas")
+    return parts
+
+
 # ---------------------------------------------------------------- shared
+def _solver(args, design) -> str:
+    from ..certificates.flight import FlightDesign
+    if args.solver != "auto":
+        return args.solver
+    # casadi_sqp: the fastest converged path, closed loops within 2e-8 of IPOPT on model (1); on the
+    # inner-loop model its convexified fallback fails far from hover (results/campaigns.md)
+    return "casadi_ipopt" if isinstance(design, FlightDesign) else "casadi_sqp"
+
+
 def _load(args):
     """(scenario, problem or None): the scenario of a scenario file, or one at rest for a design file."""
     from ..io.scenarios import load_controller_config, load_scenario, scenario_path
@@ -126,7 +160,8 @@ def _load(args):
     horizon = getattr(args, "horizon", None)
     if horizon is not None and sc.controller != "local":
         sc = sc.with_settings(horizon=horizon)
-    sc = sc.with_settings(mode="persistent", solver="casadi_ipopt") if sc.controller != "local" else sc
+    if sc.controller != "local":
+        sc = sc.with_settings(mode="persistent", solver=_solver(args, design))
     problem = None if sc.controller == "local" else NMPCProblem(design, N=sc.horizon, state_constraints=constraints)
     return sc, problem
 
@@ -160,11 +195,6 @@ def _run(campaign, folder: Path, args, label: str):
     return res
 
 
-def _files(out: OutputDir, *names: str) -> None:
-    for n in names:
-        out.file(n)
-
-
 def _finish(out: OutputDir, summary: dict, errors: int) -> int:
     out.file("summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print(json.dumps(summary, indent=1, default=str))
@@ -173,12 +203,30 @@ def _finish(out: OutputDir, summary: dict, errors: int) -> int:
     return status
 
 
-def _certificate(problem):
-    """The growth horizon certificate of a u-NMPC problem's spec at its horizon, or None if N < 2."""
-    from ..certificates.horizon import horizon_certificate
-    if problem.N < 2:
+def _certified(args, sc, summary: dict):
+    """The certified set of a u-NMPC scenario at its horizon (summary keys), or None."""
+    from ..analysis.regions import certified_set
+    if sc.horizon < 2:
+        summary["note"] = "N < 2: no relaxed-DP certificate"
         return None
-    return horizon_certificate(problem.design.spec.replace(scheme="u-nmpc"), "growth", N=problem.N)
+    cs = certified_set(sc.design, sc.horizon, args.certificate)
+    summary.update(certificate=cs.source, certificate_alpha=cs.alpha, certificate_N_min=cs.N_min,
+                   certificate_level=cs.level)
+    if not cs.certified:
+        summary["note"] = f"the certificate does not certify N = {sc.horizon} (alpha = {cs.alpha:.3g} <= 0): no certified set"
+    return cs
+
+
+def _certified_folder(args, sc) -> str:
+    from ..certificates.flight import FlightDesign
+    return "certified" if isinstance(sc.design, FlightDesign) else f"certified-{args.certificate}"
+
+
+def _x0(sc, problem, names) -> "list[float]":
+    import numpy as np
+    full = np.array(problem.model.x_e if problem is not None else np.zeros(6), float)
+    full[:6] = sc.x0
+    return full
 
 
 # ---------------------------------------------------------------- roa
@@ -187,7 +235,7 @@ def run_roa(args) -> int:
     from ..reports.region_figures import slice_figure
     setup_logging(verbose=not args.quiet)
     sc, problem = _load(args)
-    names = problem.model.state_names if problem is not None else tuple(R.DEFAULT_HALF_WIDTH)
+    names = problem.model.state_names if problem is not None else TRANSLATIONAL
     for s in args.slice:
         R.state_index(names, s, "--slice")
     hw = dict(args.half_width)
@@ -195,10 +243,12 @@ def run_roa(args) -> int:
         R.state_index(names, s, "--half-width")
     grid = R.SliceGrid.around(names, args.slice, args.grid, hw, args.psi)
     out = OutputDir(args.out or f"out/campaigns/roa-{grid.label}", "campaign roa " + args.design)
-    x0 = [float(sc.x0[R.state_index(names, s)]) for s in grid.states]
+    full = _x0(sc, problem, names)
+    x0 = [float(full[R.state_index(names, s)]) for s in grid.states]
     summary = {"design": sc.design.spec.name, "controller": sc.controller, "N": sc.horizon, "slice": grid.label,
-               "grid": list(grid.shape), "ranges": grid.ranges, "psi": grid.psi}
-    errors = 0
+               "grid": list(grid.shape), "ranges": grid.ranges, "psi": grid.psi,
+               "solver": sc.settings.solver if sc.controller != "local" else "u_loc"}
+    errors, regions = 0, []
     try:
         if sc.controller == "nmpc-t":
             res = _run(R.slice_campaign(problem, grid), out.path / "X_N", args, "X_N")
@@ -209,25 +259,25 @@ def run_roa(args) -> int:
                            wall_s=res.wall_s, cross_check=chk)
             regions = [("$X_N$ (feasible, verified)", t, "feasible"), ("$X_f$", t, "in_Xf")]
         else:
-            res = _run(R.closed_loop_slice_campaign(sc, grid, args.steps, settle_s=args.settle, tol=args.tol),
-                       out.path / "empirical", args, "closed loops")
-            errors += res.errors
-            regions = [("empirical region (closed loops)", res.table, "converged")]
-            summary.update(empirical_share=R.area_fraction(res.table, "converged"), wall_s=res.wall_s)
-            if problem is not None:
-                cert = _certificate(problem)
-                summary.update(certificate_alpha=cert.alpha if cert else None,
-                               certificate_level=cert.sublevel if cert else None)
-                if cert is not None and cert.certified:
-                    cres = _run(R.value_slice_campaign(problem, grid, cert.sublevel), out.path / "certified", args,
-                                "certified set")
+            if args.only != "certified":
+                res = _run(R.closed_loop_slice_campaign(sc, grid, args.steps, settle_s=args.settle, tol=args.tol),
+                           out.path / "empirical", args, "closed loops")
+                errors += res.errors
+                regions.append(("empirical region (closed loops)", res.table, "converged"))
+                summary.update(empirical_share=R.area_fraction(res.table, "converged"), wall_s=res.wall_s,
+                               steps=args.steps)
+            if problem is not None and args.only != "empirical":
+                cs = _certified(args, sc, summary)
+                if cs is not None and cs.certified:
+                    cres = _run(R.value_slice_campaign(problem, grid, cs.level, sc.settings.solver),
+                                out.path / _certified_folder(args, sc), args, "certified set")
                     errors += cres.errors
                     regions.append(("certified $\\{V_N \\leq c_\\ell\\}$", cres.table, "certified"))
                     summary["certified_share"] = R.area_fraction(cres.table, "certified")
+                    if "empirical_share" in summary and summary["empirical_share"] > 0:
+                        summary["certified_over_empirical_area"] = summary["certified_share"] / summary["empirical_share"]
                 else:
                     summary["certified_share"] = 0.0
-                    summary["note"] = (f"the growth certificate does not certify N = {problem.N} "
-                                       f"(alpha = {cert.alpha:.3g} <= 0): no certified set" if cert else "N < 2")
     except KeyboardInterrupt:
         report_stale(out, "interrupted")
         raise
@@ -238,63 +288,87 @@ def run_roa(args) -> int:
 
 # ---------------------------------------------------------------- rays
 def run_rays(args) -> int:
+    import numpy as np
+
     from ..analysis import regions as R
     from ..reports.region_figures import ray_figure
     setup_logging(verbose=not args.quiet)
     sc, problem = _load(args)
-    nx = problem.nx if problem is not None else 6
-    D = R.random_directions(args.directions, nx, args.seed)
+    names = problem.model.state_names if problem is not None else TRANSLATIONAL
+    for s in args.states:
+        R.state_index(names, s, "--states")
+    base = R.random_directions(args.directions, len(args.states), args.seed)
     out = OutputDir(args.out or "out/campaigns/rays", "campaign rays " + args.design)
     summary = {"design": sc.design.spec.name, "controller": sc.controller, "N": sc.horizon,
-               "directions": args.directions, "seed": args.seed, "r_max": args.r_max, "tol": args.ray_tol}
+               "directions": args.directions, "states": list(args.states), "seed": args.seed, "r_max": args.r_max,
+               "tol": args.ray_tol, "solver": sc.settings.solver if sc.controller != "local" else "u_loc"}
     errors, series = 0, []
     try:
         if sc.controller == "nmpc-t":
+            D = R.embed_directions(base, args.states, names)
             res = _run(R.ray_campaign(problem, D, args.r_max, args.ray_tol, args.psi), out.path / "X_N", args, "rays")
             errors += res.errors
             t = res.table
             series = [("$X_N$", t["radius"].to_numpy()), ("$X_f$", t["Xf_radius"].to_numpy())]
-            level = R.inner_ellipsoid_level(t, problem.P, problem.model.state_names)
+            level = R.inner_ellipsoid_level(t, problem)
             summary.update(radius_median=float(t["radius"].median()), radius_min=float(t["radius"].min()),
                            Xf_radius_median=float(t["Xf_radius"].median()), inner_level=level,
-                           inner_level_over_delta=level / problem.delta, wall_s=res.wall_s)
+                           inner_level_over_delta=level / problem.delta, wall_s=res.wall_s,
+                           unknown_solves=int(t["unknown"].sum()))
             if args.ellipsoid_samples > 0:
-                e = _run(R.ellipsoid_campaign(problem, level, args.ellipsoid_samples, args.seed, args.psi),
-                         out.path / "ellipsoid", args, "inner ellipsoid")
+                e = _run(R.ellipsoid_campaign(problem, level, args.ellipsoid_samples, args.seed, args.psi,
+                                              states=args.states), out.path / "ellipsoid", args, "inner ellipsoid")
                 errors += e.errors
-                lv = R.verified_level(e.table, problem.P, problem.model.state_names, level)
+                lv = R.verified_level(e.table, problem, level)
                 summary.update(ellipsoid_samples=args.ellipsoid_samples,
                                ellipsoid_feasible_share=R.area_fraction(e.table, "feasible"),
                                verified_level=lv, verified_level_over_delta=lv / problem.delta)
         else:
-            res = _run(R.closed_loop_ray_campaign(sc, D, args.r_max, args.ray_tol, args.steps, args.psi),
-                       out.path / "empirical", args, "closed-loop rays")
-            errors += res.errors
-            series = [("empirical", res.table["radius"].to_numpy())]
-            summary.update(empirical_radius_median=float(res.table["radius"].median()), wall_s=res.wall_s)
-            if problem is not None:
-                cert = _certificate(problem)
-                if cert is not None and cert.certified:
-                    c = _run(R.value_ray_campaign(problem, D, cert.sublevel, args.r_max, args.ray_tol, args.psi),
-                             out.path / "certified", args, "certified rays")
+            from ..simulation.closed_loop import STATE_COLUMNS
+            empirical = None
+            if args.only != "certified":
+                for s in args.states:
+                    R.state_index(STATE_COLUMNS, s, "--states (closed loops start from the plant's state)")
+                res = _run(R.closed_loop_ray_campaign(sc, R.embed_directions(base, args.states, STATE_COLUMNS),
+                                                      args.r_max, args.ray_tol, args.steps, args.psi,
+                                                      settle_s=args.settle, conv_tol=args.tol),
+                           out.path / "empirical", args, "closed-loop rays")
+                errors += res.errors
+                empirical = res.table["radius"].to_numpy()
+                series.append(("empirical", empirical))
+                summary.update(empirical_radius_median=float(np.median(empirical)),
+                               empirical_radius_min=float(np.min(empirical)), wall_s=res.wall_s, steps=args.steps)
+            if problem is not None and args.only != "empirical":
+                cs = _certified(args, sc, summary)
+                if cs is not None and cs.certified:
+                    c = _run(R.value_ray_campaign(problem, R.embed_directions(base, args.states, names), cs.level,
+                                                  args.r_max, args.ray_tol, args.psi, sc.settings.solver),
+                             out.path / _certified_folder(args, sc), args, "certified rays")
                     errors += c.errors
-                    series.append(("certified", c.table["radius"].to_numpy()))
-                    ratio = c.table["radius"].to_numpy() / res.table["radius"].to_numpy()
-                    summary.update(certified_radius_median=float(c.table["radius"].median()),
-                                   certified_over_empirical_median=float(_nanmedian(ratio)))
-                else:
-                    summary["note"] = f"no certified set at N = {problem.N} (growth certificate)"
+                    cert = c.table["radius"].to_numpy()
+                    series.append(("certified", cert))
+                    summary.update(certified_radius_median=float(np.median(cert)),
+                                   certified_radius_min=float(np.min(cert)))
+                    if empirical is not None:
+                        summary.update(_ratio_summary(cert, empirical))
     except KeyboardInterrupt:
         report_stale(out, "interrupted")
         raise
-    ray_figure(out.file("rays.png"), series, f"{sc.name} ({sc.controller}, N = {sc.horizon}): radius per direction")
+    if series:
+        ray_figure(out.file("rays.png"), series, f"{sc.name} ({sc.controller}, N = {sc.horizon}): radius per direction")
     return _finish(out, summary, errors)
 
 
-def _nanmedian(a):
+def _ratio_summary(certified, empirical) -> dict:
+    """Per direction certified / empirical radius: median, min, max (finite ratios only)."""
     import numpy as np
-    a = a[np.isfinite(a)]
-    return float(np.median(a)) if len(a) else float("nan")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.asarray(certified, float) / np.asarray(empirical, float)
+    r = r[np.isfinite(r)]
+    if not len(r):
+        return {}
+    return {"certified_over_empirical_median": float(np.median(r)), "certified_over_empirical_min": float(np.min(r)),
+            "certified_over_empirical_max": float(np.max(r))}
 
 
 # ---------------------------------------------------------------- montecarlo
@@ -304,7 +378,7 @@ def run_montecarlo(args) -> int:
     setup_logging(verbose=not args.quiet)
     sc, _ = load_scenario(scenario_path(args.design))
     if sc.controller != "local":
-        sc = sc.with_settings(mode="persistent", solver="casadi_ipopt")
+        sc = sc.with_settings(mode="persistent", solver="casadi_ipopt")   # plant mismatch: the robust path
     out = OutputDir(args.out or "out/campaigns/montecarlo", "campaign montecarlo " + args.design)
     try:
         res = _run(montecarlo_campaign(sc, args.samples, args.seed, args.steps), out.path / "montecarlo", args,

@@ -49,11 +49,16 @@ class RunOptions:
         Log one INFO line per step (logger ``thrust_nmpc.simulation.closed_loop``).
     plant : PlantSettings or None
         Override of ``Scenario.plant`` (None keeps the scenario's).
+    settle : (float, float) or None
+        (tol, seconds): end the run early, as complete, once every true state has stayed within
+        ``tol`` of hover (0) over the last ``seconds`` (a region-of-attraction campaign then
+        simulates a converging run only until it has converged).  None: run every step.
     """
 
     steps: int | None = None
     progress: bool = False
     plant: PlantSettings | None = None
+    settle: tuple | None = None
 
     def __post_init__(self):
         s = self.steps
@@ -61,6 +66,14 @@ class RunOptions:
             raise ParameterError(f"steps={s!r} must be an integer >= 1 (or None: the scenario's)")
         if self.plant is not None and not isinstance(self.plant, PlantSettings):
             raise ParameterError(f"plant={self.plant!r} must be PlantSettings or None")
+        if self.settle is not None:
+            try:
+                tol, sec = (float(v) for v in self.settle)
+            except (TypeError, ValueError):
+                raise ParameterError(f"settle={self.settle!r} must be (tol, seconds) or None") from None
+            if not (tol > 0 and sec > 0 and np.isfinite(tol) and np.isfinite(sec)):
+                raise ParameterError(f"settle={self.settle!r}: tol and seconds must be finite and > 0")
+            object.__setattr__(self, "settle", (tol, sec))
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,11 +137,14 @@ def _row(k: int, dt: float, x_true, applied, info: StepInfo | None, delta: float
 
 
 def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = None, *,
-                    plant=None) -> ClosedLoopResult:
+                    plant=None, controller: Controller | None = None) -> ClosedLoopResult:
     """Simulate ``scenario`` from ``x0`` (default ``scenario.x0``) under ``options``.
 
     ``plant``: any object following the plant protocol (:mod:`.plant`); default: the package's
-    plant for ``options.plant`` or ``scenario.plant`` (the nominal model (1) when both are None)."""
+    plant for ``options.plant`` or ``scenario.plant`` (the nominal model (1) when both are None).
+    ``controller``: a :class:`~thrust_nmpc.nmpc.controller.Controller` of the scenario's design
+    and settings to reuse (it is reset first, so the run is the one a new controller gives; a
+    campaign of many closed loops then compiles its solver once per worker); default: a new one."""
     if not isinstance(scenario, Scenario):
         raise ParameterError(f"scenario={scenario!r} must be a Scenario")
     opts = options or RunOptions()
@@ -140,7 +156,16 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
     steps = scenario.steps if opts.steps is None else opts.steps
     if plant is None:
         plant = make_plant(opts.plant if opts.plant is not None else scenario.plant, veh, scenario.psi, steps)
-    ctrl = Controller(d, scenario.settings, state_constraints=scenario.state_constraints)
+    if controller is None:
+        ctrl = Controller(d, scenario.settings, state_constraints=scenario.state_constraints)
+    else:
+        if not isinstance(controller, Controller):
+            raise ParameterError(f"controller={controller!r} must be a Controller")
+        if controller.settings != scenario.settings:
+            raise ParameterError("controller= has other settings than the scenario's; build it with "
+                                 "Controller(scenario.design, scenario.settings)")
+        ctrl = controller
+        ctrl.reset()
     detailed = bool(getattr(plant, "detailed_log", True))
     columns = getattr(plant, "log_columns", None)
     plant.reset(x_init)
@@ -151,10 +176,16 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
         out["compensated_steps"] = ctrl.settings.delay_steps
         return out
 
-    k = 0
+    k, calm, settled = 0, 0, False
+    tol, need = (opts.settle[0], max(1, int(round(opts.settle[1] / veh.dt)))) if opts.settle else (0.0, 0)
     try:
         for k in range(steps):
             x_true = np.array(plant.state, float)
+            if opts.settle:
+                calm = calm + 1 if np.max(np.abs(x_true)) <= tol else 0
+                if calm >= need:                 # converged: the last `need` states are within tol
+                    settled = True
+                    break
             x_meas, psi = plant.measure(k)
             try:
                 u = ctrl.make_step(x_meas, psi)
@@ -169,8 +200,10 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
                 log.info("[%s] k=%3d t=%5.1fs |p|=%.4f %s it=%d %.1f ms", scenario.name, k, k * veh.dt,
                          np.linalg.norm(x_true[:3]), info.status, info.iterations, info.total_s * 1e3)
         else:
-            rows.append(_row(steps, veh.dt, np.array(plant.state, float), None, None, d.delta, detailed,
-                             extra(steps)))
+            k = steps
+            settled = True
+        if settled:
+            rows.append(_row(k, veh.dt, np.array(plant.state, float), None, None, d.delta, detailed, extra(k)))
     except KeyboardInterrupt:
         partial = ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows),
                                    f"interrupted at k={k}", ctrl.setup_s, ctrl.backend)

@@ -48,9 +48,11 @@ def sweep_points(grid: dict | None = None, delay_compensation_too: bool = True) 
 
 
 def sweep_point(scenario: Scenario, axis: str, value, plant: PlantSettings, compensated: bool, steps: int) -> dict:
-    """One point of the sweep: a closed loop on ``plant`` and its assessment (a pure function)."""
+    """One point of the sweep: a closed loop on ``plant`` and its assessment (a pure function; the
+    controller is compiled once per process, :func:`~thrust_nmpc.campaigns.cache.cached_controller`)."""
+    from ..campaigns.cache import cached_controller
     sc = scenario.with_settings(delay_steps=plant.delay_steps if compensated else 0)
-    r = run_closed_loop(sc, options=RunOptions(plant=plant, steps=steps))
+    r = run_closed_loop(sc, options=RunOptions(plant=plant, steps=steps), controller=cached_controller(sc))
     return {"controller": scenario.name, "axis": axis, "value": value, **assess(r, scenario.design.spec.vehicle)}
 
 
