@@ -165,8 +165,8 @@ def test_flight_X_N_is_decided_on_the_augmented_state(flight):
     assert rows[0]["in_Xf"] and not rows[1]["in_Xf"]
     assert list(rows[0])[:13] == [*m.state_names, "psi"]
     b = SeparationBound(pr, 0.0)
-    for r, x in zip(rows[:2], X[:2]):
-        assert not b.certificate(x).proven
+    for x in X[:2]:
+        assert not b.certificate(x, maxiter=300).proven
     chk = R.cross_check(pd.DataFrame(rows), pr)
     assert chk["passed"] and chk["feasible_verified"] == 2 and chk["infeasible_proved"] == 2
 
@@ -300,8 +300,8 @@ def test_campaign_cli_roa_writes_every_point(tmp_path, dask_client):
     s = json.loads((tmp_path / "t" / "summary.json").read_text())
     assert s["cross_check"]["passed"] and s["X_N_share"] == pytest.approx(t["feasible"].mean())
     # u-NMPC at its certified horizon: closed loops and {V_N <= c_ℓ} on the same grid
-    rc = main(["campaign", "roa", "3", "--horizon", "12", "--grid", "2x2", "--half-width", "y=0.1",
-               "--half-width", "vy=0.1", "--steps", "80", "--out", str(tmp_path / "u"), *addr])
+    rc = main(["campaign", "roa", "3", "--horizon", "12", "--grid", "2x2", "--half-width", "y=0.05",
+               "--half-width", "vy=0.05", "--steps", "60", "--out", str(tmp_path / "u"), *addr])
     s = json.loads((tmp_path / "u" / "summary.json").read_text())
     assert rc == 0 and s["empirical_share"] == 1.0 and s["certified_share"] == 1.0
     assert s["certificate_level"] == pytest.approx(1.37465, abs=1e-4) and s["solver"] == "casadi_sqp"

@@ -89,22 +89,26 @@ def _closed_loop_args(p) -> None:
                    help="u-NMPC: compute only the empirical region or only the certified set (default both)")
 
 
+def _region_args(p, func) -> None:
+    """What ``roa`` and ``rays`` share: the design, the horizon, the closed-loop and common options."""
+    p.add_argument("design", help="scenario or design file (or packaged name)")
+    p.add_argument("--horizon", type=positive_int, default=None, help="horizon N (default: the design's)")
+    _closed_loop_args(p)
+    _common(p)
+    p.set_defaults(func=func)
+
+
 def add_parser(sub) -> None:
     c = sub.add_parser("campaign", help="regions of attraction and Monte-Carlo campaigns on Dask",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     cs = c.add_subparsers(dest="campaign", required=True)
     r = cs.add_parser("roa", help="a 2-D slice of the region of attraction")
-    r.add_argument("design", help="scenario or design file (or packaged name)")
     r.add_argument("--slice", type=_slice, default=("y", "vy"), help="two state names (default y,vy)")
     r.add_argument("--grid", type=_grid, default=(101, 101), help="points per axis, NAxNB (default 101x101)")
     r.add_argument("--half-width", type=_half_width, action="append", default=[], metavar="STATE=W",
                    help="half-width of the slice along a state (default 0.6 for positions, 1.5 for velocities)")
-    r.add_argument("--horizon", type=positive_int, default=None, help="horizon N (default: the design's)")
-    _closed_loop_args(r)
-    _common(r)
-    r.set_defaults(func=run_roa)
+    _region_args(r, run_roa)
     y = cs.add_parser("rays", help="bisection of the region of attraction along random rays")
-    y.add_argument("design", help="scenario or design file (or packaged name)")
     y.add_argument("--directions", type=positive_int, default=200, help="number of random directions (default 200)")
     y.add_argument("--seed", type=int, default=0, help="seed of the directions (default 0)")
     y.add_argument("--states", type=_names, default=TRANSLATIONAL,
@@ -113,10 +117,7 @@ def add_parser(sub) -> None:
     y.add_argument("--ray-tol", type=positive_float, default=0.01, help="bisection tolerance (default 0.01)")
     y.add_argument("--ellipsoid-samples", type=int, default=0,
                    help="NMPC-t: verify the inner ellipsoid fitted to the rays with this many samples (default 0)")
-    y.add_argument("--horizon", type=positive_int, default=None, help="horizon N (default: the design's)")
-    _closed_loop_args(y)
-    _common(y)
-    y.set_defaults(func=run_rays)
+    _region_args(y, run_rays)
     m = cs.add_parser("montecarlo", help="closed loops from random x0, ψ and plant mismatch")
     m.add_argument("design", metavar="SCENARIO", help="scenario file (or packaged name)")
     m.add_argument("--samples", type=positive_int, default=1000, help="number of samples (default 1000)")
@@ -222,6 +223,19 @@ def _certified_folder(args, sc) -> str:
     return "certified" if isinstance(sc.design, FlightDesign) else f"certified-{args.certificate}"
 
 
+def _prepare(args, *checks):
+    """(scenario, problem or None, state names) of the command, each (flag, names) of ``checks``
+    checked against the model's state names."""
+    from ..analysis.regions import state_index
+    setup_logging(verbose=not args.quiet)
+    sc, problem = _load(args)
+    names = problem.model.state_names if problem is not None else TRANSLATIONAL
+    for flag, values in checks:
+        for s in values:
+            state_index(names, s, flag)
+    return sc, problem, names
+
+
 def _x0(sc, problem, names) -> "list[float]":
     import numpy as np
     full = np.array(problem.model.x_e if problem is not None else np.zeros(6), float)
@@ -233,14 +247,8 @@ def _x0(sc, problem, names) -> "list[float]":
 def run_roa(args) -> int:
     from ..analysis import regions as R
     from ..reports.region_figures import slice_figure
-    setup_logging(verbose=not args.quiet)
-    sc, problem = _load(args)
-    names = problem.model.state_names if problem is not None else TRANSLATIONAL
-    for s in args.slice:
-        R.state_index(names, s, "--slice")
     hw = dict(args.half_width)
-    for s in hw:
-        R.state_index(names, s, "--half-width")
+    sc, problem, names = _prepare(args, ("--slice", args.slice), ("--half-width", hw))
     grid = R.SliceGrid.around(names, args.slice, args.grid, hw, args.psi)
     out = OutputDir(args.out or f"out/campaigns/roa-{grid.label}", "campaign roa " + args.design)
     full = _x0(sc, problem, names)
@@ -292,11 +300,7 @@ def run_rays(args) -> int:
 
     from ..analysis import regions as R
     from ..reports.region_figures import ray_figure
-    setup_logging(verbose=not args.quiet)
-    sc, problem = _load(args)
-    names = problem.model.state_names if problem is not None else TRANSLATIONAL
-    for s in args.states:
-        R.state_index(names, s, "--states")
+    sc, problem, names = _prepare(args, ("--states", args.states))
     base = R.random_directions(args.directions, len(args.states), args.seed)
     out = OutputDir(args.out or "out/campaigns/rays", "campaign rays " + args.design)
     summary = {"design": sc.design.spec.name, "controller": sc.controller, "N": sc.horizon,
