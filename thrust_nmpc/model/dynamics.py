@@ -7,11 +7,16 @@
 
 with x = [x, y, z, v_x, v_y, v_z] and u = [T, φ, θ].  The acceleration a_ψ is written once,
 in :func:`acceleration`, against a pair of ``sin``/``cos`` functions: numpy's for the plant
-(vectorised over any leading batch shape) and Pyomo's for the NMPC formulations.
+(vectorised over any leading batch shape), Pyomo's for the NMPC formulations, and Python's
+``math`` for one state and one input (:func:`step`: the warm-start shift and the plants call it once
+a sample, where numpy's per-call overhead on 0-d arrays cost ~50 µs a step).  A and B are built once
+per Δt (read-only, cached).
 """
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
 from typing import Callable
 
 import numpy as np
@@ -19,16 +24,24 @@ import numpy as np
 from .vehicle import Vehicle
 
 
-def state_matrix(dt: float) -> np.ndarray:
-    """A of (2)."""
+@lru_cache(maxsize=32)
+def _matrices(dt: float) -> tuple[np.ndarray, np.ndarray]:
     A = np.eye(6)
     A[:3, 3:] = dt * np.eye(3)
-    return A
+    B = np.vstack([0.5 * dt**2 * np.eye(3), dt * np.eye(3)])
+    A.setflags(write=False)
+    B.setflags(write=False)
+    return A, B
+
+
+def state_matrix(dt: float) -> np.ndarray:
+    """A of (2) (read-only; built once per Δt)."""
+    return _matrices(float(dt))[0]
 
 
 def input_matrix(dt: float) -> np.ndarray:
-    """B of (3): h_ψ(u) = B a_ψ(u)."""
-    return np.vstack([0.5 * dt**2 * np.eye(3), dt * np.eye(3)])
+    """B of (3): h_ψ(u) = B a_ψ(u) (read-only; built once per Δt)."""
+    return _matrices(float(dt))[1]
 
 
 def acceleration(T, phi, theta, psi, g: float, sin: Callable = np.sin, cos: Callable = np.cos):
@@ -61,7 +74,12 @@ def h(u, psi, vehicle: Vehicle) -> np.ndarray:
 def step(x, u, psi, vehicle: Vehicle) -> np.ndarray:
     """One step of (1): x⁺ = A x + h_ψ(u), vectorised over leading dimensions."""
     x = np.asarray(x, dtype=float)
-    return x @ state_matrix(vehicle.dt).T + h(u, psi, vehicle)
+    A, B = _matrices(float(vehicle.dt))
+    if x.shape == (6,) and np.ndim(psi) == 0 and np.shape(u) == (3,):     # one state: a_ψ with math
+        T, phi, theta = (float(v) for v in u)
+        a = np.array(acceleration(T, phi, theta, float(psi), vehicle.g, sin=math.sin, cos=math.cos))
+        return A @ x + B @ a
+    return x @ A.T + h(u, psi, vehicle)
 
 
 def simulate(x0, inputs, psi, vehicle: Vehicle) -> np.ndarray:

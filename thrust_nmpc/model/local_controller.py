@@ -18,6 +18,7 @@ This is (54) of the paper; (25) prints Δt/2 where Δt²/2 is meant (docs/reprod
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -107,9 +108,18 @@ def _clipped_arcsin(z):
         return np.arcsin(np.clip(z, -1.0, 1.0))
 
 
+def _clipped_asin(z: float) -> float:
+    return math.asin(min(1.0, max(-1.0, z)))
+
+
 def feedback_law(v, psi, g: float) -> np.ndarray:
     """The map (22) from virtual inputs v = [u_x, u_y, u_z] (..., 3) to u = [T, φ, θ] (..., 3)."""
     v = np.asarray(v, dtype=float)
+    if v.shape == (3,) and np.ndim(psi) == 0:        # one input: Python's math (dynamics.step's reason)
+        ux, uy, uz = (float(c) for c in v)
+        if uz + g != 0.0 and math.isfinite(ux + uy + uz + float(psi)):
+            return np.array(feedback_law_terms(ux, uy, uz, float(psi), g, sqrt=math.sqrt, asin=_clipped_asin,
+                                               atan=math.atan, sin=math.sin, cos=math.cos))
     with np.errstate(invalid="ignore", divide="ignore"):
         T, phi, theta = feedback_law_terms(v[..., 0], v[..., 1], v[..., 2], np.asarray(psi, dtype=float), g,
                                            asin=_clipped_arcsin)

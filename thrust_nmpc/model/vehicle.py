@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -56,12 +57,12 @@ class Vehicle:
     @property
     def u_lower(self) -> np.ndarray:
         """Lower bounds of u = [T, φ, θ] in (4)."""
-        return np.array([0.0, -self.eps_c, -self.eps_c])
+        return _bounds(self.T_limit, self.eps_c)[0].copy()
 
     @property
     def u_upper(self) -> np.ndarray:
         """Upper bounds of u = [T, φ, θ] in (4)."""
-        return np.array([self.T_limit, self.eps_c, self.eps_c])
+        return _bounds(self.T_limit, self.eps_c)[1].copy()
 
     @property
     def u_e(self) -> np.ndarray:
@@ -80,12 +81,10 @@ class Vehicle:
         u ∈ U exactly when every entry is >= 0.
         """
         u = np.asarray(u, dtype=float)
-        return np.stack(
-            [np.minimum(u[..., 0], self.T_limit - u[..., 0]),
-             self.eps_c - np.abs(u[..., 1]),
-             self.eps_c - np.abs(u[..., 2])],
-            axis=-1,
-        )
+        out = np.empty(np.broadcast_shapes(u.shape[:-1] + (3,), (3,)))
+        np.minimum(u[..., 0], self.T_limit - u[..., 0], out=out[..., 0])
+        np.subtract(self.eps_c, np.abs(u[..., 1:3]), out=out[..., 1:3])
+        return out
 
     def contains_input(self, u, tol: float = 0.0) -> np.ndarray:
         """Boolean mask: u ∈ U (4), up to ``tol``."""
@@ -93,8 +92,18 @@ class Vehicle:
 
     def saturate(self, u) -> np.ndarray:
         """Project u onto the box U (4)."""
-        return np.clip(np.asarray(u, dtype=float), self.u_lower, self.u_upper)
+        lo, up = _bounds(self.T_limit, self.eps_c)
+        return np.minimum(np.maximum(np.asarray(u, dtype=float), lo), up)
 
     def to_dict(self) -> dict:
         return {"name": self.name, "g": self.g, "dt": self.dt, "T_limit": self.T_limit,
                 "eps_c_deg": math.degrees(self.eps_c)}
+
+
+@lru_cache(maxsize=64)
+def _bounds(T_limit: float, eps_c: float) -> tuple[np.ndarray, np.ndarray]:
+    """(u_lower, u_upper) of (4), read-only, built once per (T_limit, ε_c) (for :meth:`Vehicle.saturate`)."""
+    lo, up = np.array([0.0, -eps_c, -eps_c]), np.array([T_limit, eps_c, eps_c])
+    lo.setflags(write=False)
+    up.setflags(write=False)
+    return lo, up

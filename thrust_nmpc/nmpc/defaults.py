@@ -70,6 +70,15 @@ HPIPM_INF = 1e4
 #: Hessian of the SQP paths: "exact" (regularised only when a solve fails with it), "convexified"
 #: or "gauss-newton" (:mod:`.backends.casadi_sqp`; user option ``hessian``)
 SQP_HESSIAN = "exact"
+#: the converged SQP's warm steps by the direct HPIPM SQP (:class:`~.backends.casadi_sqp.StagewiseSQP`:
+#: HPIPM called directly, hot-started QPs), sqpmethod for cold starts and when it does not converge
+#: (user option ``direct``)
+SQP_DIRECT = True
+#: QPs the direct HPIPM SQP may take before the step goes to sqpmethod (user option ``direct.max_qp``)
+SQP_DIRECT_MAX_QP = 8
+#: HPIPM iterations of a hot-started QP before it is solved again from HPIPM's own initial point
+#: (user option ``direct.hot_iter_max``)
+HPIPM_HOT_ITER_MAX = 10
 #: complementarity tolerance of the SQP convergence check (user option ``tol_compl``)
 SQP_COMPLEMENTARITY = 1e-8
 #: an RTI plan violating the NLP's constraints (the dynamics defect of its linearisation) by more

@@ -333,12 +333,14 @@ class FastCall:
 
     ``arg[i]``, ``res[i]`` are the bound arrays (write inputs in place: ``fc.arg[0][:] = x``);
     :meth:`bind_arg` shares another array (e.g. an output of another FastCall) as input i.  Before
-    each evaluation the outputs are zeroed and bound again: CasADi's HPIPM interface (3.8) adds
-    parts of its solution into the output buffers instead of writing them, and leaves the buffer's
-    output pointers unusable after a call (a second evaluation would write nothing)."""
+    each evaluation of a solver (``rebind``, the default) the outputs are zeroed and bound again:
+    CasADi's HPIPM interface (3.8) adds parts of its solution into the output buffers instead of
+    writing them, and leaves the buffer's output pointers unusable after a call (a second
+    evaluation would write nothing).  A plain SX function writes every output nonzero and keeps
+    its pointers: ``rebind=False`` skips that work (3-4 µs an output, measured)."""
 
-    def __init__(self, f):
-        self.f = f
+    def __init__(self, f, rebind: bool = True):
+        self.f, self.rebind = f, rebind
         self.buf, self._eval = f.buffer()
         self.arg = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
         self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
@@ -357,11 +359,12 @@ class FastCall:
     def __call__(self) -> int:
         """Evaluate; returns the function's return code (0: evaluated)."""
         buf = self.buf
-        for i, r in enumerate(self.res):
-            r.fill(0.0)
-            buf.set_res(i, self._views[i])
+        if self.rebind:
+            for i, r in enumerate(self.res):
+                r.fill(0.0)
+                buf.set_res(i, self._views[i])
         self._eval()
-        return self.buf.ret()
+        return buf.ret()
 
     def stats(self) -> dict:
         return self.buf.stats()

@@ -80,17 +80,22 @@ thrust_nmpc NMPC model with the converged SQP.
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 from pyomo.opt import SolverFactory
 
 from ...errors import ParameterError
-from ..defaults import HPIPM, HPIPM_INF, RTI_MAX_DEFECT, SQP, SQP_COMPLEMENTARITY, SQP_HESSIAN
+from ..defaults import (HPIPM, HPIPM_HOT_ITER_MAX, HPIPM_INF, RTI_MAX_DEFECT, SQP, SQP_COMPLEMENTARITY,
+                        SQP_DIRECT, SQP_DIRECT_MAX_QP, SQP_HESSIAN)
 from ..problem import NMPCProblem
 from ..result import SUCCESS, hpipm_status, status_from_name, succeeded
 from . import casadi as _cas
+from . import hpipm as _hpipm
 from .casadi import CasadiNLP, CasadiSolver, CompiledBackend, CompiledNLP, FastCall, NLPSolution, _casadi
+
+log = logging.getLogger(__name__)
 
 HESSIANS = ("exact", "convexified", "gauss-newton")
 #: CasADi's convexification of the regularised Hessian
@@ -101,7 +106,8 @@ def split_options(options: dict) -> tuple[dict, dict, dict]:
     """(sqpmethod options, HPIPM options, thrust_nmpc's own) of a ``solver_options`` mapping,
     each over its defaults (module doc)."""
     sqp, hp = dict(SQP), dict(HPIPM)
-    own = {"hessian": SQP_HESSIAN, "tol_compl": SQP_COMPLEMENTARITY, "rti.max_defect": RTI_MAX_DEFECT}
+    own = {"hessian": SQP_HESSIAN, "tol_compl": SQP_COMPLEMENTARITY, "rti.max_defect": RTI_MAX_DEFECT,
+           "direct": SQP_DIRECT, "direct.max_qp": SQP_DIRECT_MAX_QP, "direct.hot_iter_max": HPIPM_HOT_ITER_MAX}
     for k, v in options.items():
         if k.startswith("sqp."):
             sqp[k[4:]] = v
@@ -111,12 +117,18 @@ def split_options(options: dict) -> tuple[dict, dict, dict]:
             own[k] = v
         else:
             raise ParameterError(f"solver_options key {k!r} is not an option of the SQP paths: use sqp.NAME "
-                                 "(sqpmethod), hpipm.NAME (HPIPM), hessian, tol_compl or rti.max_defect")
+                                 "(sqpmethod), hpipm.NAME (HPIPM), hessian, tol_compl, rti.max_defect, direct, "
+                                 "direct.max_qp or direct.hot_iter_max")
     if own["hessian"] not in HESSIANS:
         raise ParameterError(f"solver_options hessian={own['hessian']!r} is not one of {HESSIANS}")
     for key in ("tol_compl", "rti.max_defect"):
         if not isinstance(own[key], (int, float)) or not own[key] > 0:
             raise ParameterError(f"solver_options {key}={own[key]!r} must be a number > 0")
+    if not isinstance(own["direct"], bool):
+        raise ParameterError(f"solver_options direct={own['direct']!r} must be True or False")
+    for key in ("direct.max_qp", "direct.hot_iter_max"):
+        if isinstance(own[key], bool) or not isinstance(own[key], int) or own[key] < 1:
+            raise ParameterError(f"solver_options {key}={own[key]!r} must be an integer >= 1")
     return sqp, hp, own
 
 
@@ -140,11 +152,13 @@ def lagrangian(nlp: CasadiNLP, hessian: str, lam_f, lam_g):
     return lam_f * nlp.f + ca.dot(lam_g, nlp.g)
 
 
-def kkt_function(nlp: CasadiNLP, inf: float):
+def kkt_function(nlp: CasadiNLP, inf: float, free_multipliers: bool = True):
     """CasADi function (w, g, λ_g, λ_x) -> (primal infeasibility, complementarity) of a primal-dual
     point: bounds and constraints violated by at most the first; |λ_i| times the distance to the
     bound on its side (CasADi's sign: λ > 0 upper) at most the second, an infinite bound counted
-    at distance ``inf`` (HPIPM's stand-in), equality rows left out."""
+    at distance ``inf`` (HPIPM's stand-in), equality rows left out.  ``free_multipliers=False``
+    leaves out the variables without any finite bound too: for a caller whose λ_x is zero there by
+    construction (:class:`StagewiseSQP`), where their terms are zero."""
     ca = _casadi()
     lb, ub = np.r_[nlp.lbg, nlp.lbx], np.r_[nlp.ubg, nlp.ubx]
     w, g = ca.SX.sym("w", len(nlp.lbx)), ca.SX.sym("g", len(nlp.lbg))
@@ -156,6 +170,8 @@ def kkt_function(nlp: CasadiNLP, inf: float):
             viol.append(lb[i] - v[i])
         if np.isfinite(ub[i]):
             viol.append(v[i] - ub[i])
+        if not free_multipliers and i >= len(nlp.lbg) and not (np.isfinite(lb[i]) or np.isfinite(ub[i])):
+            continue
         if lb[i] != ub[i]:
             du = ub[i] - v[i] if np.isfinite(ub[i]) else inf
             dl = v[i] - lb[i] if np.isfinite(lb[i]) else inf
@@ -168,6 +184,197 @@ def kkt_violation(nlp: CasadiNLP, w, g, lam_g, lam_x, inf: float) -> tuple[float
     """:func:`kkt_function` evaluated once (the solvers bind it to their outputs instead)."""
     pr, co = kkt_function(nlp, inf)(w, g, lam_g, lam_x)
     return float(pr), float(co)
+
+
+class StagewiseSQP:
+    """The converged SQP's warm steps without sqpmethod: full Newton steps whose QPs HPIPM solves
+    directly (:class:`~.hpipm.OcpQP`: workspace created once, only the real bounds, hot-started
+    from the current multipliers), converged when the KKT check passes — stationarity
+    ‖∇f + Jᵀλ_g + λ_x‖∞ ≤ ``sqp.tol_du``, primal infeasibility ≤ ``sqp.tol_pr``, complementarity
+    ≤ ``tol_compl`` (:func:`kkt_function`), with the last QP's multipliers: sqpmethod's test and
+    thrust_nmpc's check together, evaluated before every QP, so a start that passes it costs no QP
+    (module doc).
+
+    One CasADi function evaluates, at (w, p, λ_g, λ_x), that check, the objective, the QP in
+    HPIPM's stage-wise form (its blocks written straight into the arrays HPIPM reads; blocks that
+    are constant, e.g. A of (2) and the state block Q of (8), computed once) and the hot start (the
+    slacks of every bound and row at the current point, the multipliers split by side).  A QP that
+    the hot start does not solve within ``hot_iter_max`` iterations is solved again from HPIPM's own
+    initial point.  Raises ``ValueError`` when the NLP is not stage-wise (a row or a Hessian entry
+    coupling two stages)."""
+
+    FIELDS = ("A", "B", "b", "Q", "S", "R", "q", "r", "lbx", "ubx", "lbu", "ubu", "C", "D", "lg", "ug")
+
+    def __init__(self, nlp: CasadiNLP, hessian: str, hpipm: dict, tol_pr: float, tol_du: float,
+                 tol_compl: float, max_qp: int, hot_iter_max: int):
+        ca = _casadi()
+        if hessian not in ("exact", "gauss-newton"):
+            raise ValueError(f"the direct HPIPM SQP has no {hessian!r} Hessian")
+        self.tol = (float(tol_pr), float(tol_du), float(tol_compl))
+        self.max_qp, self.hot_iter_max = int(max_qp), int(hot_iter_max)
+        N = nlp.N
+        w, g, p = nlp.w, nlp.g, nlp.p
+        nw, ng = w.shape[0], g.shape[0]
+        lam_g, lam_x = ca.SX.sym("lam_g", ng), ca.SX.sym("lam_x", nw)
+        H, gradL = ca.hessian(lagrangian(nlp, hessian, 1.0, lam_g), w)
+        J = ca.jacobian(g, w)
+        gf = ca.gradient(nlp.f, w)
+        if hessian == "gauss-newton":
+            gradL = gf + ca.mtimes(J.T, lam_g)
+        # stages: u(k) for k < N, x(k) for k >= 1 (x(0) eliminated); gap rows of k; rows of stage k
+        iu = [[int(i) for i in nlp.iu[k]] for k in range(N)] + [[]]
+        ix = [[]] + [[int(i) for i in nlp.ix[k - 1]] for k in range(1, N + 1)]
+        gap = [[r for r, t in enumerate(nlp.tags) if t[0] == "dynamics" and t[1] == k] for k in range(N)]
+        rows = [[r for r, t in enumerate(nlp.tags) if t[0] != "dynamics" and t[1] == k] for k in range(N + 1)]
+        self._check_stagewise(H, J, iu, ix, gap, rows)
+        lbx, ubx, lbg, ubg = nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg
+        fin = np.isfinite
+        idxbu = [[i for i, v in enumerate(iu[k]) if fin(lbx[v]) or fin(ubx[v])] for k in range(N + 1)]
+        idxbx = [[i for i, v in enumerate(ix[k]) if fin(lbx[v]) or fin(ubx[v])] for k in range(N + 1)]
+        bvar = [[iu[k][i] for i in idxbu[k]] + [ix[k][i] for i in idxbx[k]] for k in range(N + 1)]
+        dims = _hpipm.OcpDims(tuple(len(i) for i in ix), tuple(len(i) for i in iu), tuple(map(tuple, idxbx)),
+                              tuple(map(tuple, idxbu)), tuple(len(r) for r in rows))
+        block = lambda M, r, c: ca.vec(ca.densify(M[r, c])) if r and c else ca.SX(0, 1)  # noqa: E731
+        side = lambda vals, ok: ca.vertcat(*[v if k else ca.SX(0) for v, k in zip(vals, ok)]) \
+            if len(ok) else ca.SX(0, 1)  # noqa: E731
+        parts = {f: [] for f in self.FIELDS}
+        t0, lam0, scale = [], [], []
+        for k in range(N + 1):
+            if k < N:
+                I1 = J[gap[k], ix[k + 1]]
+                if ca.depends_on(I1, ca.vertcat(w, p)):
+                    raise ValueError(f"the gap rows of stage {k} are not x(k+1) - F(x(k), u(k))")
+                I1 = np.array(ca.evalf(ca.densify(I1)))
+                s = np.diag(I1)
+                if not (np.array_equal(I1, np.diag(s)) and np.all(np.abs(s) == 1)):
+                    raise ValueError(f"the gap rows of stage {k} are not x(k+1) - F(x(k), u(k))")
+                minus = ca.diag(ca.DM(-1.0 / s))
+                parts["A"].append(block(minus @ J[gap[k], :], list(range(len(gap[k]))), ix[k]))
+                parts["B"].append(block(minus @ J[gap[k], :], list(range(len(gap[k]))), iu[k]))
+                parts["b"].append(ca.densify(minus @ g[gap[k]]))
+                scale.append(-s)
+            parts["Q"].append(block(H, ix[k], ix[k]))
+            parts["S"].append(block(H, iu[k], ix[k]))
+            parts["R"].append(block(H, iu[k], iu[k]))
+            parts["q"].append(ca.densify(gf[ix[k]]) if ix[k] else ca.SX(0, 1))
+            parts["r"].append(ca.densify(gf[iu[k]]) if iu[k] else ca.SX(0, 1))
+            for name, vs in (("u", [iu[k][i] for i in idxbu[k]]), ("x", [ix[k][i] for i in idxbx[k]])):
+                parts["lb" + name].append(side([lbx[j] - w[j] for j in vs], [fin(lbx[j]) for j in vs]))
+                parts["ub" + name].append(side([ubx[j] - w[j] for j in vs], [fin(ubx[j]) for j in vs]))
+            parts["C"].append(block(J, rows[k], ix[k]))
+            parts["D"].append(block(J, rows[k], iu[k]))
+            parts["lg"].append(side([lbg[r] - g[r] for r in rows[k]], [fin(lbg[r]) for r in rows[k]]))
+            parts["ug"].append(side([ubg[r] - g[r] for r in rows[k]], [fin(ubg[r]) for r in rows[k]]))
+            # hot start, HPIPM's layout [lb | lg | ub | ug]: slacks at ux = 0 (1 on a masked side), multipliers
+            b, r = bvar[k], rows[k]
+            one = lambda vals, ok: [v if k_ else ca.SX(1) for v, k_ in zip(vals, ok)]  # noqa: E731
+            t0 += one([w[j] - lbx[j] for j in b], [fin(lbx[j]) for j in b]) + \
+                one([g[i] - lbg[i] for i in r], [fin(lbg[i]) for i in r]) + \
+                one([ubx[j] - w[j] for j in b], [fin(ubx[j]) for j in b]) + \
+                one([ubg[i] - g[i] for i in r], [fin(ubg[i]) for i in r])
+            lam0 += [ca.fmax(-lam_x[j], 0) for j in b] + [ca.fmax(-lam_g[i], 0) for i in r] + \
+                [ca.fmax(lam_x[j], 0) for j in b] + [ca.fmax(lam_g[i], 0) for i in r]
+        pr, co = kkt_function(nlp, HPIPM_INF, free_multipliers=False)(w, g, lam_g, lam_x)
+        kkt = ca.vertcat(pr, ca.norm_inf(gradL + lam_x), co)
+        varying, const = [], {}
+        for f in self.FIELDS:
+            e = ca.vertcat(*parts[f])
+            if e.is_constant():
+                const[f] = np.array(ca.evalf(e), float).ravel()
+            else:
+                varying.append((f, e))
+        self.fun = FastCall(ca.Function("sqp_stage_qp", [w, p, lam_g, lam_x],
+                                        [kkt, nlp.f, ca.vertcat(*t0), ca.vertcat(*lam0)] + [e for _, e in varying],
+                                        ["w", "p", "lam_g", "lam_x"], ["kkt", "f", "t0", "lam0"] + [f for f, _ in varying]),
+                            rebind=False)
+        masks = {}
+        for name, idx, var in (("u", idxbu, iu), ("x", idxbx, ix)):
+            masks["lb" + name] = [np.array([float(fin(lbx[var[k][i]])) for i in idx[k]]) for k in range(N + 1)]
+            masks["ub" + name] = [np.array([float(fin(ubx[var[k][i]])) for i in idx[k]]) for k in range(N + 1)]
+        masks["lg"] = [np.array([float(fin(lbg[r])) for r in rows[k]]) for k in range(N + 1)]
+        masks["ug"] = [np.array([float(fin(ubg[r])) for r in rows[k]]) for k in range(N + 1)]
+        hp = {k: v for k, v in hpipm.items() if k not in ("mode", "inf")}
+        mode = str(hpipm.get("mode", "robust"))
+        self.cold_iter_max = int(hp.get("iter_max", 50))
+        unknown = [k for k in hp if _hpipm.CASADI_NAMES.get(k, k) not in _hpipm.INT_OPTIONS | _hpipm.DOUBLE_OPTIONS]
+        self.qp = qp = _hpipm.OcpQP(dims, mode, {k: v for k, v in hp.items() if k not in unknown}, masks)
+        self.ignored = unknown                        # CasADi-interface options (e.g. itref_corr_max)
+        for f, arr in const.items():
+            qp.bind(f, arr)
+        for i, (f, _) in enumerate(varying):
+            qp.bind(f, self.fun.res[4 + i])
+        cat = lambda lists: np.array([i for lst in lists for i in lst], np.intp)  # noqa: E731
+        self._ux, self._w_of_ux = qp.index("ux"), cat([iu[k] + ix[k] for k in range(N + 1)])
+        self._pi, self._gap, self._pi_scale = qp.index("pi"), cat(gap), np.concatenate(scale) if scale else np.zeros(0)
+        self._lam, self._t = qp.index("lam"), qp.index("t")
+        self._lam_lb, self._lam_ub, self._bvar = qp.index("lam_lb"), qp.index("lam_ub"), cat(bvar)
+        self._lam_lg, self._lam_ug, self._rows = qp.index("lam_lg"), qp.index("lam_ug"), cat(rows)
+        self._free = np.setdiff1d(np.arange(nw), self._bvar)
+
+    @staticmethod
+    def _check_stagewise(H, J, iu, ix, gap, rows) -> None:
+        """Every constraint row and every Hessian entry within one stage (a gap row: stages k, k+1)."""
+        stage = {}
+        for k, (u, x) in enumerate(zip(iu, ix)):
+            for v in u + x:
+                stage[v] = k
+        Jsp = J.sparsity()
+        cols = {}
+        for c in range(Jsp.size2()):
+            for el in range(Jsp.colind()[c], Jsp.colind()[c + 1]):
+                cols.setdefault(Jsp.row()[el], set()).add(stage[c])
+        for k, rs in enumerate(gap):
+            if any(not cols.get(r, set()) <= {k, k + 1} for r in rs):
+                raise ValueError(f"a gap row of stage {k} couples other stages")
+        for k, rs in enumerate(rows):
+            if any(not cols.get(r, set()) <= {k} for r in rs):
+                raise ValueError(f"a constraint row of stage {k} couples other stages")
+        Hsp = H.sparsity()
+        for c in range(Hsp.size2()):
+            for el in range(Hsp.colind()[c], Hsp.colind()[c + 1]):
+                if stage[Hsp.row()[el]] != stage[c]:
+                    raise ValueError("the Lagrangian's Hessian couples two stages")
+
+    def solve(self, w0, pval, lam_g0, lam_x0) -> NLPSolution:
+        """Full-step SQP from (w0, λ_g0, λ_x0) (class doc); ``ok`` only at a point that passed the check."""
+        fun, qp = self.fun, self.qp
+        a, res, flat = fun.arg, fun.res, qp.flat
+        a[0][:], a[1][:], a[2][:], a[3][:] = w0, pval, lam_g0, lam_x0
+        a[3][self._free] = 0.0                        # no bound, no multiplier
+        w, lam_g, lam_x = a[0], a[2], a[3]
+        tol_pr, tol_du, tol_co = self.tol
+        ipm, status, note = [], "optimal", ""
+        for it in range(self.max_qp + 1):
+            fun()
+            pr, du, co = res[0]
+            if pr <= tol_pr and du <= tol_du and co <= tol_co:
+                break
+            if it == self.max_qp:
+                status = "max_iterations"
+                note = f"; not converged after {it} QPs (direct.max_qp)"
+                break
+            flat[self._ux] = 0.0                      # hot start at the current point
+            flat[self._pi] = self._pi_scale * lam_g[self._gap]
+            flat[self._lam] = res[3]
+            flat[self._t] = res[2]
+            st, n = qp.solve(3, self.hot_iter_max)
+            if st != 0:                               # from HPIPM's own initial point
+                st, m = qp.solve(0, self.cold_iter_max)
+                n += m
+            ipm.append(n)
+            if st != 0:
+                status = hpipm_status(st)
+                note = f"; HPIPM status {st} at QP {it + 1}"
+                break
+            w[self._w_of_ux] += flat[self._ux]
+            lam_g[self._gap] = self._pi_scale * flat[self._pi]
+            lam_g[self._rows] = flat[self._lam_ug] - flat[self._lam_lg]
+            lam_x[self._bvar] = flat[self._lam_ub] - flat[self._lam_lb]
+        ok = status == "optimal"
+        message = (f"direct HPIPM SQP: {len(ipm)} QPs (HPIPM iterations {'+'.join(map(str, ipm)) or '-'}), "
+                   f"stationarity {du:.1e}, primal infeasibility {pr:.1e}, complementarity {co:.1e}{note}")
+        return NLPSolution(ok, status, w.copy(), lam_g.copy(), lam_x.copy(), float(res[1][0]), len(ipm), message,
+                           {"ipm_iterations": ipm})
 
 
 class CompiledSQP(CompiledNLP):
@@ -187,6 +394,14 @@ class CompiledSQP(CompiledNLP):
         self.hessian = own["hessian"]
         self._convexified = None
         self._kkt = kkt_function(nlp, self.inf)
+        self.stagewise = None
+        if own["direct"] and self.hessian != "convexified" and _hpipm.available():
+            try:
+                self.stagewise = StagewiseSQP(nlp, self.hessian, hp, self.tol_pr, float(sqp["tol_du"]),
+                                              self.tol_compl, own["direct.max_qp"], own["direct.hot_iter_max"])
+            except (ValueError, RuntimeError, OSError) as exc:      # not stage-wise, another HPIPM build
+                log.warning("casadi_sqp: the direct HPIPM SQP is not available (%s); sqpmethod solves every step",
+                            exc)
         opts = self._sqp_options(self.hessian)
         return ca.nlpsol("S", "sqpmethod", nlp.nlp_dict(), opts)
 
@@ -195,7 +410,7 @@ class CompiledSQP(CompiledNLP):
 
     def _checker(self, call: FastCall) -> FastCall:
         """The KKT check reading a solver's output buffers (x, g, λ_g, λ_x) directly."""
-        k = FastCall(self._kkt)
+        k = FastCall(self._kkt, rebind=False)
         for i, j in enumerate((0, 2, 4, 3)):          # nlpsol outputs: x f g lam_x lam_g lam_p
             k.bind_arg(i, call.res[j])
         return k
@@ -246,6 +461,20 @@ class CompiledSQP(CompiledNLP):
         return sol
 
     def solve(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
+        """A warm start (multipliers given) goes to the direct HPIPM SQP first; a cold start, and a
+        warm one that it does not converge, to sqpmethod (module doc)."""
+        direct = None
+        if self.stagewise is not None and lam_g0 is not None:
+            direct = self.stagewise.solve(w0, pval, lam_g0, lam_x0)
+            if direct.ok:
+                return direct
+        sol = self._sqpmethod(w0, pval, lam_g0, lam_x0)
+        if direct is None:
+            return sol
+        return sol._replace(iterations=direct.iterations + max(sol.iterations, 0),
+                            message=f"{direct.message}; sqpmethod from the same start: {sol.message}")
+
+    def _sqpmethod(self, w0, pval, lam_g0=None, lam_x0=None) -> NLPSolution:
         sol = self._run(self.call, w0, pval, lam_g0, lam_x0)
         if sol.ok or self.hessian != "exact":
             return sol
@@ -291,11 +520,11 @@ class RtiBackend(SqpBackend):
         # linearisation: H, ∇f, J, g and the sensitivities ∂g/∂p, ∂(∇_w L)/∂p (dense, column-major)
         self._lin = FastCall(ca.Function("rti_prepare", [nlp.w, nlp.p, lam_g], [
             H, ca.gradient(nlp.f, nlp.w), J, nlp.g, ca.densify(ca.jacobian(nlp.g, nlp.p)),
-            ca.densify(ca.jacobian(gradL, nlp.p))]))
+            ca.densify(ca.jacobian(gradL, nlp.p))]), rebind=False)
         self._Jp = self._lin.res[4].reshape(npar, ng).T
         self._Hwp = self._lin.res[5].reshape(npar, nw).T
         viol = ca.fmax(ca.mmax(ca.fmax(nlp.lbg - nlp.g, nlp.g - nlp.ubg)), 0) if ng else ca.SX(0)
-        self._fg = FastCall(ca.Function("rti_check", [nlp.w, nlp.p], [nlp.f, viol]))   # the plan's value, NLP infeasibility
+        self._fg = FastCall(ca.Function("rti_check", [nlp.w, nlp.p], [nlp.f, viol]), rebind=False)   # the plan's value, NLP infeasibility
         self._qp = FastCall(ca.conic("rti_qp", "hpipm", {"h": H.sparsity(), "a": J.sparsity()},
                                      qp_options(nlp, c.hpipm_opts)))
         self._qp.bind_arg(2, self._lin.res[2])          # the QP's constraint matrix is J
