@@ -154,3 +154,27 @@ def test_step_is_exact_integration_of_constant_acceleration(vehicle):
         dt = vehicle.dt
         np.testing.assert_allclose(step(x, u, psi, vehicle), np.r_[x[:3] + dt * x[3:] + dt**2 / 2 * a, x[3:] + dt * a],
                                    atol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.lists(st.floats(-3, 3), min_size=6, max_size=6), u=st.lists(st.floats(-1, 20), min_size=3, max_size=3),
+       psi=st.floats(-np.pi, np.pi), k1=st.floats(-6, -0.2))
+def test_one_state_paths_equal_the_vectorised_ones(vehicle, x, u, psi, k1):
+    """step and u_loc of one state (Python's math) equal the vectorised numpy forms of (1)-(3) and
+    (22)-(23) (a batch of two rows takes the numpy path), also where u_loc saturates its arcsin."""
+    x, u = np.array(x), np.array(u)
+    gains = FeedbackGains.uniform(k1, -1.0)
+    np.testing.assert_allclose(step(x, u, psi, vehicle), step(np.stack([x, x]), np.stack([u, u]), psi, vehicle)[0],
+                               rtol=1e-13, atol=1e-13)
+    one, batch = u_loc(x, gains, psi, vehicle), u_loc(np.stack([x, x]), gains, psi, vehicle)[0]
+    np.testing.assert_allclose(one, batch, rtol=1e-13, atol=1e-13)
+
+
+def test_matrices_are_built_once_and_read_only():
+    assert state_matrix(0.1) is state_matrix(0.1) and input_matrix(0.1) is input_matrix(0.1)
+    with pytest.raises(ValueError, match="read-only"):
+        state_matrix(0.1)[0, 0] = 2.0
+    v = Vehicle()
+    lo = v.u_lower
+    lo[0] = -1.0                                     # a copy: the bounds of (4) stay
+    assert v.u_lower[0] == 0.0 and v.saturate([-5.0, 1.0, -1.0]).tolist() == [0.0, v.eps_c, -v.eps_c]

@@ -295,3 +295,94 @@ def test_rti_yaw_enters_through_the_embedding(scen):
     d1, d2 = us[0.01] - us[0.0], us[0.02] - us[0.0]
     assert np.abs(d1).max() > 1e-5
     np.testing.assert_allclose(d2, 2 * d1, atol=0.02 * np.abs(d2).max())
+
+
+# ---------------------------------------------------------------------- the direct HPIPM SQP of warm steps
+def _warm(key, scen, options=None, steps=2):
+    """A casadi_sqp solver after ``steps`` closed-loop solves, and the next warm start (w0, p, λ_g, λ_x)."""
+    sc = scen[key]
+    s = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp", options, mode="persistent")
+    x = sc.x0.copy()
+    for _ in range(steps):
+        r = s.solve(x, sc.psi)
+        assert r.success
+        x = s.problem.model.step(x, sc.design.spec.vehicle.saturate(r.u[0]), sc.psi)
+    be = s.backend
+    pval = be._parameters(x, sc.psi).copy()
+    w0, lg0, lx0 = be._start(x, sc.psi)
+    return s, (w0, pval, lg0, lx0)
+
+
+@pytest.mark.parametrize("key", ["1", "3"])
+def test_direct_qp_is_the_casadi_qp(scen, key):
+    """One QP of the direct path (HPIPM called directly, only the real bounds, hot-started) has the
+    step and the multipliers of the same QP solved by CasADi's HPIPM interface (every variable
+    bounded, stand-ins for infinite bounds); HPIPM's own accessor reads the solution the in-place
+    view reads, and the absent side of the terminal row (7c) has no multiplier."""
+    import casadi as ca
+    s, (w0, pval, lg0, lx0) = _warm(key, scen)
+    c = s.backend.compiled
+    nlp, sw = c.nlp, c.stagewise
+    sw.max_qp = 1
+    one = sw.solve(w0, pval, lg0, lx0)
+    assert one.iterations == 1 and len(one.stats["kkt_errors"]) == 2
+    lam = ca.SX.sym("lam", nlp.g.shape[0])
+    H = ca.hessian(nlp.f + ca.dot(lam, nlp.g), nlp.w)[0]
+    J = ca.jacobian(nlp.g, nlp.w)
+    lin = ca.Function("lin", [nlp.w, nlp.p, lam], [H, ca.gradient(nlp.f, nlp.w), J, nlp.g])
+    Hv, gv, Jv, g0 = lin(w0, pval, lg0)
+    qp = ca.conic("q", "hpipm", {"h": H.sparsity(), "a": J.sparsity()}, qp_options(nlp, c.hpipm_opts))
+    ref = qp(h=Hv, g=gv, a=Jv, lba=nlp.lbg - g0, uba=nlp.ubg - g0, lbx=nlp.lbx - w0, ubx=nlp.ubx - w0)
+    np.testing.assert_allclose(one.w - w0, np.array(ref["x"]).ravel(), atol=1e-7)
+    np.testing.assert_allclose(one.lam_g, np.array(ref["lam_a"]).ravel(), atol=1e-6)
+    np.testing.assert_allclose(one.lam_x, np.array(ref["lam_x"]).ravel(), atol=1e-6)
+    hp = sw.qp
+    sol = hp.solution()
+    for f in ("u", "x", "pi", "lam_lb", "lam_ub", "lam_lg", "lam_ug"):
+        np.testing.assert_array_equal(hp.flat[hp.index(f)], sol[f])
+    if key == "1":                                  # NMPC-t: F(x(N)) <= delta, one-sided (masked below)
+        assert hp.dims.ng[-1] == 1 and sol["lam_lg"][-1] == 0.0
+
+
+def test_warm_step_qp_count_is_what_the_check_says(scen):
+    """The KKT check decides every iteration: a start that passes it costs no QP, a start one Newton
+    step from the solution costs one QP, and a step whose check fails after the first QP continues
+    (Scenario 3's warm steps: stationarity ~1e-5 after the first QP, below 1e-8 after the second)."""
+    s, start = _warm("3", scen)
+    c = s.backend.compiled
+    sw = c.stagewise
+    warm = c.solve(*start)
+    errors = warm.stats["kkt_errors"]
+    assert warm.ok and warm.iterations == 2 and "direct HPIPM SQP: 2 QPs" in warm.message
+    assert errors[0] > errors[1] > 1e-8 >= errors[2]            # the check failed after one QP: continued
+    w0, pval, lg0, lx0 = start
+    again = c.solve(warm.w, pval, warm.lam_g, warm.lam_x)        # from the solution: no QP
+    assert again.ok and again.iterations == 0 and again.status == "optimal"
+    near = c.solve(warm.w + 1e-5, pval, warm.lam_g, warm.lam_x)  # one Newton step from it: one QP
+    assert near.ok and near.iterations == 1 and near.stats["kkt_errors"][1] <= 1e-8
+    np.testing.assert_allclose(near.w, warm.w, atol=1e-7)             # both within the tolerance of the KKT point
+    assert sw.timings["QPs (HPIPM)"] > 0
+
+
+def test_direct_path_falls_back_to_sqpmethod(scen):
+    """A warm step the direct path does not converge (here: at most one QP, Scenario 3 needs two)
+    is solved by sqpmethod from the same start; the message says both; the closed loop is the same."""
+    ref = run_closed_loop(scen["3"].with_settings(solver="casadi_sqp"), options=RunOptions(steps=8))
+    r = run_closed_loop(scen["3"].with_settings(solver="casadi_sqp", solver_options={"direct.max_qp": 1}),
+                        options=RunOptions(steps=8))
+    assert r.completed and (r.log["status"].iloc[:-1] == "optimal").all()
+    np.testing.assert_allclose(r.states, ref.states, atol=1e-9)
+    s, start = _warm("3", scen, {"direct.max_qp": 1})
+    sol = s.backend.compiled.solve(*start)
+    assert sol.ok and "not converged after 1 QPs" in sol.message and "sqpmethod from the same start" in sol.message
+    off = NMPCSolver(NMPCProblem(scen["3"].design), "casadi_sqp", {"direct": False}, mode="persistent")
+    assert off.backend.compiled.stagewise is None
+    assert off.solve(scen["3"].x0).message == "Solve_Succeeded"
+
+
+@pytest.mark.parametrize("options,words", [({"direct": 1}, "direct=1 must be True or False"),
+                                           ({"direct.max_qp": 0}, "direct.max_qp=0 must be an integer >= 1"),
+                                           ({"direct.hot_iter_max": 2.5}, "direct.hot_iter_max=2.5 must be")])
+def test_direct_options(scen, options, words):
+    with pytest.raises(ParameterError, match=words):
+        NMPCSolver(NMPCProblem(scen["3"].design), "casadi_sqp", options, mode="persistent")

@@ -283,10 +283,21 @@ class StagewiseSQP:
                 const[f] = np.array(ca.evalf(e), float).ravel()
             else:
                 varying.append((f, e))
+        gap_all = [r for rs in gap for r in rs]
+        pi_scale = np.concatenate(scale) if scale else np.zeros(0)
+        # the hot start, written to HPIPM's solution in one go: ux = 0, π from λ of the gap rows, λ, t
+        hot = ca.vertcat(ca.DM.zeros(sum(len(iu[k]) + len(ix[k]) for k in range(N + 1))),
+                         ca.DM(pi_scale) * lam_g[gap_all] if gap_all else ca.SX(0, 1), *lam0, *t0)
         self.fun = FastCall(ca.Function("sqp_stage_qp", [w, p, lam_g, lam_x],
-                                        [kkt, nlp.f, ca.vertcat(*t0), ca.vertcat(*lam0)] + [e for _, e in varying],
-                                        ["w", "p", "lam_g", "lam_x"], ["kkt", "f", "t0", "lam0"] + [f for f, _ in varying]),
+                                        [kkt, nlp.f, hot] + [e for _, e in varying],
+                                        ["w", "p", "lam_g", "lam_x"], ["kkt", "f", "hot"] + [f for f, _ in varying]),
                             rebind=False)
+        # the check alone, on the same inputs: the first evaluation after a solve that needed no QP
+        self.check = FastCall(ca.Function("sqp_stage_check", [w, p, lam_g, lam_x], [kkt, nlp.f]), rebind=False)
+        for i in range(4):
+            self.check.bind_arg(i, self.fun.arg[i])
+        self._quiet = False                          # the last solve needed no QP
+        self.timings: dict = {}
         masks = {}
         for name, idx, var in (("u", idxbu, iu), ("x", idxbx, ix)):
             masks["lb" + name] = [np.array([float(fin(lbx[var[k][i]])) for i in idx[k]]) for k in range(N + 1)]
@@ -302,11 +313,11 @@ class StagewiseSQP:
         for f, arr in const.items():
             qp.bind(f, arr)
         for i, (f, _) in enumerate(varying):
-            qp.bind(f, self.fun.res[4 + i])
+            qp.bind(f, self.fun.res[3 + i])
         cat = lambda lists: np.array([i for lst in lists for i in lst], np.intp)  # noqa: E731
         self._ux, self._w_of_ux = qp.index("ux"), cat([iu[k] + ix[k] for k in range(N + 1)])
-        self._pi, self._gap, self._pi_scale = qp.index("pi"), cat(gap), np.concatenate(scale) if scale else np.zeros(0)
-        self._lam, self._t = qp.index("lam"), qp.index("t")
+        self._hot = np.concatenate([self._ux, qp.index("pi"), qp.index("lam"), qp.index("t")])
+        self._pi, self._gap, self._pi_scale = qp.index("pi"), cat(gap), pi_scale
         self._lam_lb, self._lam_ub, self._bvar = qp.index("lam_lb"), qp.index("lam_ub"), cat(bvar)
         self._lam_lg, self._lam_ug, self._rows = qp.index("lam_lg"), qp.index("lam_ug"), cat(rows)
         self._free = np.setdiff1d(np.arange(nw), self._bvar)
@@ -343,24 +354,39 @@ class StagewiseSQP:
         a[3][self._free] = 0.0                        # no bound, no multiplier
         w, lam_g, lam_x = a[0], a[2], a[3]
         tol_pr, tol_du, tol_co = self.tol
-        ipm, status, note = [], "optimal", ""
+        ipm, errors, status, note = [], [], "optimal", ""
+        t_fun = t_qp = 0.0
+        t0 = time.perf_counter()
+        if self._quiet:                               # likely converged already: the check alone first
+            self.check()
+            pr, du, co = self.check.res[0]
+            t_fun = time.perf_counter() - t0
+            if pr <= tol_pr and du <= tol_du and co <= tol_co:
+                errors.append(max(pr, du))
+                self.timings = {"function evaluations (CasADi)": t_fun, "QPs (HPIPM)": 0.0}
+                return NLPSolution(True, "optimal", w.copy(), lam_g.copy(), lam_x.copy(), float(self.check.res[1][0]),
+                                   0, f"direct HPIPM SQP: 0 QPs, stationarity {du:.1e}, primal infeasibility "
+                                      f"{pr:.1e}, complementarity {co:.1e}", {"ipm_iterations": ipm, "kkt_errors": errors})
         for it in range(self.max_qp + 1):
+            t1 = time.perf_counter()
             fun()
+            t2 = time.perf_counter()
+            t_fun += t2 - t1
             pr, du, co = res[0]
+            errors.append(max(pr, du))
             if pr <= tol_pr and du <= tol_du and co <= tol_co:
                 break
             if it == self.max_qp:
                 status = "max_iterations"
                 note = f"; not converged after {it} QPs (direct.max_qp)"
                 break
-            flat[self._ux] = 0.0                      # hot start at the current point
-            flat[self._pi] = self._pi_scale * lam_g[self._gap]
-            flat[self._lam] = res[3]
-            flat[self._t] = res[2]
+            flat[self._hot] = res[2]                  # hot start at the current point
+            t1 = time.perf_counter()
             st, n = qp.solve(3, self.hot_iter_max)
             if st != 0:                               # from HPIPM's own initial point
                 st, m = qp.solve(0, self.cold_iter_max)
                 n += m
+            t_qp += time.perf_counter() - t1
             ipm.append(n)
             if st != 0:
                 status = hpipm_status(st)
@@ -371,10 +397,12 @@ class StagewiseSQP:
             lam_g[self._rows] = flat[self._lam_ug] - flat[self._lam_lg]
             lam_x[self._bvar] = flat[self._lam_ub] - flat[self._lam_lb]
         ok = status == "optimal"
+        self._quiet = ok and not ipm
+        self.timings = {"function evaluations (CasADi)": t_fun, "QPs (HPIPM)": t_qp}
         message = (f"direct HPIPM SQP: {len(ipm)} QPs (HPIPM iterations {'+'.join(map(str, ipm)) or '-'}), "
                    f"stationarity {du:.1e}, primal infeasibility {pr:.1e}, complementarity {co:.1e}{note}")
         return NLPSolution(ok, status, w.copy(), lam_g.copy(), lam_x.copy(), float(res[1][0]), len(ipm), message,
-                           {"ipm_iterations": ipm})
+                           {"ipm_iterations": ipm, "kkt_errors": errors})
 
 
 class CompiledSQP(CompiledNLP):
