@@ -2,8 +2,9 @@
 
 Paths: rebuild (new Pyomo model + SolverFactory('cyipopt') each step, the paper's stack),
 persistent (PyNumero/ASL once, cyipopt with lean callbacks, warm start), the compiled CasADi
-backends (casadi_ipopt, casadi_fatrop; the SQP with HPIPM, converged (casadi_sqp) and one
-real-time iteration per step (casadi_sqp_rti), each with the exact and the Gauss-Newton Hessian),
+backends (casadi_ipopt, casadi_fatrop; the SQP with HPIPM, converged (casadi_sqp: warm steps by the
+direct HPIPM SQP, and with ``direct=False`` sqpmethod on every step as before) and one real-time
+iteration per step (casadi_sqp_rti), each with the exact and the Gauss-Newton Hessian),
 and a plain CasADi reference written directly in CasADi (benchmarks/casadi_reference.py) with
 IPOPT, fatrop and sqpmethod + HPIPM.
 
@@ -43,6 +44,8 @@ PATHS = [
     ("compiled casadi_ipopt", dict(mode="persistent", solver="casadi_ipopt"), "ipopt"),
     ("compiled casadi_fatrop", dict(mode="persistent", solver="casadi_fatrop"), "fatrop"),
     ("compiled casadi_sqp", dict(mode="persistent", solver="casadi_sqp"), "sqp"),
+    ("compiled casadi_sqp, sqpmethod every step", dict(mode="persistent", solver="casadi_sqp",
+                                                       solver_options={"direct": False}), "sqp"),
     ("compiled casadi_sqp, Gauss-Newton", dict(mode="persistent", solver="casadi_sqp", solver_options=GN), "sqp"),
     ("compiled casadi_sqp_rti", dict(mode="persistent", solver="casadi_sqp_rti"), None),
     ("compiled casadi_sqp_rti, Gauss-Newton", dict(mode="persistent", solver="casadi_sqp_rti", solver_options=GN), None),
@@ -126,13 +129,15 @@ def profile(sc):
     # compiled: through the Controller, as the closed loop runs them
     for name in ("casadi_ipopt", "casadi_fatrop", "casadi_sqp", "casadi_sqp_rti"):
         out[f"compiled {name}"] = compiled_profile(sc, name)
+    out["compiled casadi_sqp, sqpmethod every step"] = compiled_profile(sc, "casadi_sqp", options={"direct": False})
     return out
 
 
-def compiled_profile(sc, solver, steps=30, warm=5):
-    """Medians over the warm steps of a closed loop: the Controller's step, the backend's parts."""
+def compiled_profile(sc, solver, steps=30, warm=5, options=None):
+    """Medians over the warm steps of a closed loop: the Controller's step, the backend's parts.
+    casadi_sqp's warm steps are the direct HPIPM SQP's (unless ``options`` say ``direct=False``)."""
     from thrust_nmpc.nmpc import Controller
-    ctrl = Controller(sc.design, sc.settings.replace(solver=solver, mode="persistent"))
+    ctrl = Controller(sc.design, sc.settings.replace(solver=solver, mode="persistent", solver_options=options or {}))
     backend = ctrl.solver.backend
     veh = sc.design.spec.vehicle
     parts, prev = {}, None
@@ -144,6 +149,7 @@ def compiled_profile(sc, solver, steps=30, warm=5):
         total = time.perf_counter() - t0
         last = ctrl.last
         st = backend.compiled.call.stats() if solver == "casadi_sqp" else None
+        direct = last.message.startswith("direct HPIPM SQP") and "sqpmethod" not in last.message
         if k >= warm:
             add("Controller step outside the backend (checks, projection onto U, StepInfo)",
                 total - last.prepare_s - last.solve_s)
@@ -153,7 +159,13 @@ def compiled_profile(sc, solver, steps=30, warm=5):
                         add(key, v)
             else:
                 add("measurement, warm start (the shift of nmpc/warmstart.py)", last.prepare_s)
-                if st is not None and prev is not None:
+                if direct:                     # a warm step of the direct HPIPM SQP (casadi_sqp)
+                    tm = backend.compiled.stagewise.timings
+                    ev, qp = tm["function evaluations (CasADi)"], tm["QPs (HPIPM)"]
+                    add("QPs (HPIPM called directly, hot-started)", qp)
+                    add("function evaluations (KKT check and stage-wise QP data: one CasADi function)", ev)
+                    add("rest of the solve: the SQP loop, hot starts, result (Python)", last.solve_s - qp - ev)
+                elif st is not None and prev is not None:
                     d = {key: st[key] - prev[key] for key in st if key.startswith("t_wall")}
                     qp = d.get("t_wall_QP", 0.0)
                     ev = sum(d.get(f"t_wall_nlp_{n}", 0.0) for n in ("jac_fg", "hess_l", "fg"))
@@ -315,7 +327,10 @@ def targets(summary, say, steps):
     say("|---|---|---|")
     r = [med(k, S) / med(k, F) for k in keys]
     rc = [call(k, S) / call(k, F) for k in keys]
-    say(f"| casadi_sqp median step <= 0.5x casadi_fatrop | {join(r, '.2f')} (solver calls alone: {join(rc, '.2f')}) "
+    Q = "compiled casadi_sqp, sqpmethod every step"
+    r0 = [med(k, Q) / med(k, F) for k in keys]
+    say(f"| casadi_sqp median step <= 0.5x casadi_fatrop | {join(r, '.2f')} (solver calls alone: {join(rc, '.2f')}; "
+        f"with sqpmethod on every step, as before the direct HPIPM SQP: {join(r0, '.2f')}) "
         f"| {'yes' if max(r) <= 0.5 else 'no'} |")
     d = [diff(k, S, P) for k in keys]
     say(f"| casadi_sqp closed loop = IPOPT's within 1e-6 | {join(d, '.1e')} (vs the persistent cyipopt loop) "

@@ -164,19 +164,22 @@ def kkt_function(nlp: CasadiNLP, inf: float, free_multipliers: bool = True):
     w, g = ca.SX.sym("w", len(nlp.lbx)), ca.SX.sym("g", len(nlp.lbg))
     lg, lx = ca.SX.sym("lam_g", len(nlp.lbg)), ca.SX.sym("lam_x", len(nlp.lbx))
     v, lam = ca.vertcat(g, w), ca.vertcat(lg, lx)
-    viol, comp = [], []
-    for i in range(len(lb)):
-        if np.isfinite(lb[i]):
-            viol.append(lb[i] - v[i])
-        if np.isfinite(ub[i]):
-            viol.append(v[i] - ub[i])
-        if not free_multipliers and i >= len(nlp.lbg) and not (np.isfinite(lb[i]) or np.isfinite(ub[i])):
-            continue
-        if lb[i] != ub[i]:
-            du = ub[i] - v[i] if np.isfinite(ub[i]) else inf
-            dl = v[i] - lb[i] if np.isfinite(lb[i]) else inf
-            comp.append(ca.fabs(lam[i]) * ca.fmax(ca.if_else(lam[i] > 0, du, dl), 0))
-    mx = lambda e: ca.fmax(ca.mmax(ca.vertcat(*e)), 0) if e else ca.SX(0)  # noqa: E731
+    fl, fu = np.isfinite(lb), np.isfinite(ub)
+    il, iu_ = np.flatnonzero(fl).tolist(), np.flatnonzero(fu).tolist()
+    viol = ca.vertcat(ca.DM(lb[fl]) - v[il], v[iu_] - ca.DM(ub[fu]))
+    keep = lb != ub
+    if not free_multipliers:
+        keep &= (np.arange(len(lb)) < len(nlp.lbg)) | fl | fu
+    sel = np.flatnonzero(keep)
+    comp = ca.SX(0, 1)
+    if sel.size:
+        vs, ls = v[sel.tolist()], lam[sel.tolist()]
+        one = lambda m: ca.DM(m.astype(float))  # noqa: E731
+        # distance to the bound on each side; an infinite bound at distance inf (0 * expression is 0 in SX)
+        du = one(fu[sel]) * (ca.DM(np.where(fu, ub, 0.0)[sel]) - vs) + ca.DM(np.where(fu[sel], 0.0, inf))
+        dl = one(fl[sel]) * (vs - ca.DM(np.where(fl, lb, 0.0)[sel])) + ca.DM(np.where(fl[sel], 0.0, inf))
+        comp = ca.fabs(ls) * ca.fmax(ca.if_else(ls > 0, du, dl), 0)
+    mx = lambda e: ca.fmax(ca.mmax(e), 0) if e.numel() else ca.SX(0)  # noqa: E731
     return ca.Function("kkt_check", [w, g, lg, lx], [mx(viol), mx(comp)], ["w", "g", "lam_g", "lam_x"], ["pr", "co"])
 
 
@@ -235,45 +238,47 @@ class StagewiseSQP:
         dims = _hpipm.OcpDims(tuple(len(i) for i in ix), tuple(len(i) for i in iu), tuple(map(tuple, idxbx)),
                               tuple(map(tuple, idxbu)), tuple(len(r) for r in rows))
         block = lambda M, r, c: ca.vec(ca.densify(M[r, c])) if r and c else ca.SX(0, 1)  # noqa: E731
-        side = lambda vals, ok: ca.vertcat(*[v if k else ca.SX(0) for v, k in zip(vals, ok)]) \
-            if len(ok) else ca.SX(0, 1)  # noqa: E731
+        # per variable and per row: the QP's bounds (0 on an absent side, which HPIPM's mask drops),
+        # and the hot start's slacks at ux = 0 (1 on an absent side) and multipliers by side
+        dm = lambda a: ca.DM(np.asarray(a, float))  # noqa: E731
+        fl_w, fu_w, fl_g, fu_g = fin(lbx), fin(ubx), fin(lbg), fin(ubg)
+        lb_w, ub_w = dm(fl_w) * (dm(np.where(fl_w, lbx, 0)) - w), dm(fu_w) * (dm(np.where(fu_w, ubx, 0)) - w)
+        lb_g, ub_g = dm(fl_g) * (dm(np.where(fl_g, lbg, 0)) - g), dm(fu_g) * (dm(np.where(fu_g, ubg, 0)) - g)
+        slack = ca.vertcat(dm(~fl_w) - lb_w, dm(~fl_g) - lb_g, ub_w + dm(~fu_w), ub_g + dm(~fu_g))
+        sides = ca.vertcat(ca.fmax(-lam_x, 0), ca.fmax(-lam_g, 0), ca.fmax(lam_x, 0), ca.fmax(lam_g, 0))
+        pick = lambda e, idx: e[idx] if idx else ca.SX(0, 1)  # noqa: E731
         parts = {f: [] for f in self.FIELDS}
-        t0, lam0, scale = [], [], []
+        bu = [iu[k][i] for k in range(N + 1) for i in idxbu[k]]
+        bx = [ix[k][i] for k in range(N + 1) for i in idxbx[k]]
+        allrows = [r for rs in rows for r in rs]
+        parts.update({"lbu": [pick(lb_w, bu)], "ubu": [pick(ub_w, bu)], "lbx": [pick(lb_w, bx)],
+                      "ubx": [pick(ub_w, bx)], "lg": [pick(lb_g, allrows)], "ug": [pick(ub_g, allrows)]})
+        scale, hot_idx = [], []
         for k in range(N + 1):
             if k < N:
                 I1 = J[gap[k], ix[k + 1]]
                 if ca.depends_on(I1, ca.vertcat(w, p)):
                     raise ValueError(f"the gap rows of stage {k} are not x(k+1) - F(x(k), u(k))")
                 I1 = np.array(ca.evalf(ca.densify(I1)))
-                s = np.diag(I1)
-                if not (np.array_equal(I1, np.diag(s)) and np.all(np.abs(s) == 1)):
+                sk = np.diag(I1)
+                if not (np.array_equal(I1, np.diag(sk)) and np.all(np.abs(sk) == 1)):
                     raise ValueError(f"the gap rows of stage {k} are not x(k+1) - F(x(k), u(k))")
-                minus = ca.diag(ca.DM(-1.0 / s))
-                parts["A"].append(block(minus @ J[gap[k], :], list(range(len(gap[k]))), ix[k]))
-                parts["B"].append(block(minus @ J[gap[k], :], list(range(len(gap[k]))), iu[k]))
-                parts["b"].append(ca.densify(minus @ g[gap[k]]))
-                scale.append(-s)
+                Jk = ca.diag(ca.DM(-1.0 / sk)) @ J[gap[k], :]
+                parts["A"].append(block(Jk, list(range(len(gap[k]))), ix[k]))
+                parts["B"].append(block(Jk, list(range(len(gap[k]))), iu[k]))
+                parts["b"].append(ca.densify(ca.DM(-1.0 / sk) * g[gap[k]]))
+                scale.append(-sk)
             parts["Q"].append(block(H, ix[k], ix[k]))
             parts["S"].append(block(H, iu[k], ix[k]))
             parts["R"].append(block(H, iu[k], iu[k]))
             parts["q"].append(ca.densify(gf[ix[k]]) if ix[k] else ca.SX(0, 1))
             parts["r"].append(ca.densify(gf[iu[k]]) if iu[k] else ca.SX(0, 1))
-            for name, vs in (("u", [iu[k][i] for i in idxbu[k]]), ("x", [ix[k][i] for i in idxbx[k]])):
-                parts["lb" + name].append(side([lbx[j] - w[j] for j in vs], [fin(lbx[j]) for j in vs]))
-                parts["ub" + name].append(side([ubx[j] - w[j] for j in vs], [fin(ubx[j]) for j in vs]))
             parts["C"].append(block(J, rows[k], ix[k]))
             parts["D"].append(block(J, rows[k], iu[k]))
-            parts["lg"].append(side([lbg[r] - g[r] for r in rows[k]], [fin(lbg[r]) for r in rows[k]]))
-            parts["ug"].append(side([ubg[r] - g[r] for r in rows[k]], [fin(ubg[r]) for r in rows[k]]))
-            # hot start, HPIPM's layout [lb | lg | ub | ug]: slacks at ux = 0 (1 on a masked side), multipliers
-            b, r = bvar[k], rows[k]
-            one = lambda vals, ok: [v if k_ else ca.SX(1) for v, k_ in zip(vals, ok)]  # noqa: E731
-            t0 += one([w[j] - lbx[j] for j in b], [fin(lbx[j]) for j in b]) + \
-                one([g[i] - lbg[i] for i in r], [fin(lbg[i]) for i in r]) + \
-                one([ubx[j] - w[j] for j in b], [fin(ubx[j]) for j in b]) + \
-                one([ubg[i] - g[i] for i in r], [fin(ubg[i]) for i in r])
-            lam0 += [ca.fmax(-lam_x[j], 0) for j in b] + [ca.fmax(-lam_g[i], 0) for i in r] + \
-                [ca.fmax(lam_x[j], 0) for j in b] + [ca.fmax(lam_g[i], 0) for i in r]
+            # HPIPM's layout of stage k's slacks and multipliers: [lb | lg | ub | ug], bounds u then x
+            b, r = bvar[k], [nw + i for i in rows[k]]
+            hot_idx += b + r + [nw + ng + j for j in b] + [nw + ng + i for i in r]
+        t0_lam0 = (pick(slack, hot_idx), pick(sides, hot_idx))
         pr, co = kkt_function(nlp, HPIPM_INF, free_multipliers=False)(w, g, lam_g, lam_x)
         kkt = ca.vertcat(pr, ca.norm_inf(gradL + lam_x), co)
         varying, const = [], {}
@@ -287,7 +292,7 @@ class StagewiseSQP:
         pi_scale = np.concatenate(scale) if scale else np.zeros(0)
         # the hot start, written to HPIPM's solution in one go: ux = 0, π from λ of the gap rows, λ, t
         hot = ca.vertcat(ca.DM.zeros(sum(len(iu[k]) + len(ix[k]) for k in range(N + 1))),
-                         ca.DM(pi_scale) * lam_g[gap_all] if gap_all else ca.SX(0, 1), *lam0, *t0)
+                         ca.DM(pi_scale) * lam_g[gap_all] if gap_all else ca.SX(0, 1), t0_lam0[1], t0_lam0[0])
         self.fun = FastCall(ca.Function("sqp_stage_qp", [w, p, lam_g, lam_x],
                                         [kkt, nlp.f, hot] + [e for _, e in varying],
                                         ["w", "p", "lam_g", "lam_x"], ["kkt", "f", "hot"] + [f for f, _ in varying]),
@@ -330,10 +335,10 @@ class StagewiseSQP:
             for v in u + x:
                 stage[v] = k
         Jsp = J.sparsity()
-        cols = {}
+        jcol, jrow, cols = Jsp.colind(), Jsp.row(), {}
         for c in range(Jsp.size2()):
-            for el in range(Jsp.colind()[c], Jsp.colind()[c + 1]):
-                cols.setdefault(Jsp.row()[el], set()).add(stage[c])
+            for el in range(jcol[c], jcol[c + 1]):
+                cols.setdefault(jrow[el], set()).add(stage[c])
         for k, rs in enumerate(gap):
             if any(not cols.get(r, set()) <= {k, k + 1} for r in rs):
                 raise ValueError(f"a gap row of stage {k} couples other stages")
@@ -341,9 +346,10 @@ class StagewiseSQP:
             if any(not cols.get(r, set()) <= {k} for r in rs):
                 raise ValueError(f"a constraint row of stage {k} couples other stages")
         Hsp = H.sparsity()
+        hcol, hrow = Hsp.colind(), Hsp.row()
         for c in range(Hsp.size2()):
-            for el in range(Hsp.colind()[c], Hsp.colind()[c + 1]):
-                if stage[Hsp.row()[el]] != stage[c]:
+            for el in range(hcol[c], hcol[c + 1]):
+                if stage[hrow[el]] != stage[c]:
                     raise ValueError("the Lagrangian's Hessian couples two stages")
 
     def solve(self, w0, pval, lam_g0, lam_x0) -> NLPSolution:
