@@ -11,6 +11,7 @@ Both optionally carry state constraints x(i) ∈ X (21), i = 1..N, with X a box 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,12 +180,12 @@ def check_measurement(x, psi, nx: int = 6) -> tuple[np.ndarray, float]:
     if arr.shape != (nx,):
         raise ParameterError(f"x has shape {arr.shape}: expected ({nx},) = [x, y, z, vx, vy, vz]"
                              if nx == 6 else f"x has shape {arr.shape}: expected ({nx},)")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ParameterError(f"x={arr.tolist()} has non-finite entries (nan or inf)")
     try:
         p = float(psi)
     except (TypeError, ValueError):
         raise ParameterError(f"psi={psi!r} is not a number") from None
-    if not np.isfinite(p) or not -np.pi <= p <= np.pi:
+    if not math.isfinite(p) or not -math.pi <= p <= math.pi:
         raise ParameterError(f"psi={psi!r} must be a finite yaw angle in [-π, π] rad")
     return arr, p

@@ -241,9 +241,12 @@ class CasadiNLP:
 
     def unpack(self, w: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x(0..N), u(0..N-1)) of a variable vector; ``x0`` is x(0) when it is eliminated."""
-        X = w[self.ix]
         if self.eliminated_x0:
-            X = np.vstack([np.asarray(x0, float)[None], X])
+            X = np.empty((self.N + 1, self.nx))
+            X[0] = x0
+            X[1:] = w[self.ix]
+        else:
+            X = w[self.ix]
         return X, w[self.iu]
 
     @staticmethod

@@ -1,6 +1,20 @@
-"""Structure-exploiting SQP: CasADi's ``sqpmethod`` with the HPIPM QP solver on the stage-wise
-NMPC problem, converged every step (``casadi_sqp``) or one real-time iteration per step
-(``casadi_sqp_rti``).
+"""Structure-exploiting SQP with the HPIPM QP solver on the stage-wise NMPC problem, converged
+every step (``casadi_sqp``) or one real-time iteration per step (``casadi_sqp_rti``).
+
+Two SQP loops share the QPs' structure, the Hessian and the convergence check below:
+
+* **warm steps** (a start with multipliers: the shift of the last solution) — the direct HPIPM
+  SQP, :class:`StagewiseSQP`: full Newton steps whose QPs HPIPM solves through
+  :mod:`.hpipm` (HPIPM called directly: its workspace created once, only the real bounds,
+  hot-started from the current multipliers, so that a warm QP takes one or two interior-point
+  iterations), the check evaluated before every QP (a start that passes it costs no QP);
+* **cold starts** (the first step, after ``reset`` or a failure, a restart's guess), and a warm
+  step that the direct SQP does not converge within ``direct.max_qp`` QPs or whose QP HPIPM does
+  not solve — CasADi's ``sqpmethod`` with CasADi's HPIPM interface, from the same start (its
+  line search globalises what full steps may not).
+
+Option ``direct=False`` gives every step to sqpmethod (the path before the direct SQP); the
+``"convexified"`` Hessian always uses sqpmethod.
 
 Why: the NLPs (6)-(9) and (14)-(16) are small and almost quadratic — the dynamics (1) are linear in
 x and nonlinear only in the three inputs, the costs (8)-(9) quadratic — so a warm-started SQP
@@ -36,7 +50,9 @@ bounds by :data:`~thrust_nmpc.nmpc.defaults.HPIPM_INF`.
 **Convergence check, every step.**  sqpmethod's own test (primal infeasibility < ``sqp.tol_pr``,
 Lagrangian gradient < ``sqp.tol_du``, both with the last QP's multipliers) and then thrust_nmpc's:
 the returned point satisfies every bound and constraint to ``tol_pr`` and complementarity holds to
-``tol_compl`` (a multiplier on an inactive or infinite bound fails it).  Anything else — the
+``tol_compl`` (a multiplier on an inactive or infinite bound fails it).  The direct SQP evaluates
+the three together (stationarity ‖∇f + Jᵀλ_g + λ_x‖∞ ≤ ``sqp.tol_du`` with them) in the same
+CasADi function as its QP data, at every iterate.  Anything else — the
 iteration limit, a failed check — is a failed solve under the one rule of :mod:`..result`.
 CasADi 3.8's sqpmethod does not stop at a QP that HPIPM did not solve (it takes the step HPIPM
 returned), and it does not expose the QPs' statuses; a QP error cannot be made to stop it
@@ -71,11 +87,14 @@ goes on with a converged SQP solve from the RTI plan and reports that solve's st
 step, never an unchecked one).  The message of every step gives HPIPM's status and iterations and
 the plan's NLP infeasibility.
 
-**Options** (``solver_options``): ``hessian``, ``tol_compl``, ``rti.max_defect``, sqpmethod's
-options as ``sqp.NAME`` (e.g. ``sqp.max_iter``, ``sqp.tol_du``) and HPIPM's as ``hpipm.NAME``
-(e.g. ``hpipm.mode``, ``hpipm.iter_max``, ``hpipm.res_g_max``, ``hpipm.inf``); defaults in
-:mod:`..defaults`.  ``SolverFactory("casadi_sqp")`` (registered by importing this module) solves a
-thrust_nmpc NMPC model with the converged SQP.
+**Options** (``solver_options``): ``hessian``, ``tol_compl``, ``rti.max_defect``, ``direct``,
+``direct.max_qp``, ``direct.hot_iter_max``, sqpmethod's options as ``sqp.NAME`` (e.g.
+``sqp.max_iter``, ``sqp.tol_du``) and HPIPM's as ``hpipm.NAME`` (e.g. ``hpipm.mode``,
+``hpipm.iter_max``, ``hpipm.res_g_max``, ``hpipm.inf``; the direct SQP takes those HPIPM's own
+``d_ocp_qp_ipm_arg_set`` knows, ``hpipm.inf`` and CasADi-only ones such as ``hpipm.itref_corr_max``
+apply to sqpmethod's QPs alone); defaults in :mod:`..defaults`.  ``SolverFactory("casadi_sqp")``
+(registered by importing this module) solves a thrust_nmpc NMPC model with the converged SQP (a
+cold start: sqpmethod).
 """
 
 from __future__ import annotations
