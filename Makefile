@@ -3,6 +3,8 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 OUT ?= out/demo
+# test processes (pytest-xdist; a test module stays in one process, so its fixtures run once)
+JOBS ?= 2
 
 .PHONY: setup demo test certify
 setup:
@@ -16,4 +18,4 @@ certify: setup
 	$(VENV)/bin/thrust-nmpc certify scenarios/table_iv_u_nmpc.toml
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(JOBS) --dist loadfile

@@ -21,6 +21,15 @@ within 4.5 s, residual <= 2 mm, offset <= 2 mm, inputs in U, every solve within 
 
     .venv/bin/python benchmarks/flight_matrix.py --out results/flight      # ~5 min on 2 cores
     .venv/bin/python benchmarks/flight_matrix.py --quick                   # 3 conditions, clean only
+    .venv/bin/python benchmarks/flight_matrix.py --plant rotorpy --jobs 2 --out results/flight-rotorpy
+
+``--plant rotorpy`` runs the same controllers on rotorpy's Crazyflie (its own attitude loop and
+motors: roll 63 % in 0.144 s, motor lag 0.073 s; ``results/rotorpy.md``) with the one-step delay:
+conditions ``rotorpy`` (nominal), ``thrust 3 %`` (rotorpy given 3 % less thrust than commanded)
+and ``wind 0.3 m/s² (y)`` (a constant lateral acceleration added to rotorpy's dynamics), clean and
+with the experiment files' measurement noise (rotorpy has no yaw drift: it holds yaw).  ~40 s of
+rotorpy per run (500 Hz in Python).  ``--jobs 2`` runs two closed loops at a time (the per-step
+computing times are then measured with both cores busy).
 
 Writes ``matrix.csv``, ``matrix.md``, ``summary.md`` and ``lags.png`` / ``mismatch.png`` in
 ``--out`` (default ``out/flight``).  Timings depend on the machine's load: run on a quiet one.
@@ -41,11 +50,18 @@ import pandas as pd
 from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.reports.markdown import markdown
 from thrust_nmpc.simulation import RunOptions, run_closed_loop
+from thrust_nmpc.simulation.plant import PlantSettings
 from thrust_nmpc.simulation.metrics import convergence_time, input_violation, realtime_report, residual_amplitude
 
 CONTROLLERS = ["experiment-nmpc-t", "experiment-u-nmpc", "experiment-nmpc-t-paper", "experiment-u-nmpc-paper"]
 TARGET_S = {"nmpc-t": 2.5, "u-nmpc": 4.5}
 LAGS = [0.08, 0.1, 0.13, 0.16, 0.2]
+
+
+def rotorpy_conditions() -> list[tuple[str, dict]]:
+    """(label, rotorpy plant settings besides the delay and the noise)."""
+    return [("rotorpy", {}), ("thrust 3 %", dict(thrust_gain=0.97)),
+            ("wind 0.3 m/s² (y)", dict(disturbance=(0.0, 0.3, 0.0)))]
 
 
 def conditions(quick: bool) -> list[tuple[str, dict]]:
@@ -86,27 +102,57 @@ def metrics(res, sc) -> dict:
     }
 
 
-def run_matrix(quick: bool, steps: int, progress: bool = True) -> pd.DataFrame:
+def _plant(sc, changes: dict, noisy: bool, kind: str) -> PlantSettings:
+    """The plant of one run: the experiment file's, changed (simulated), or rotorpy's vehicle under
+    the file's delay and, when noisy, its noise and seed."""
+    if kind == "rotorpy":
+        base = sc.plant
+        return PlantSettings(kind="rotorpy", delay_steps=base.delay_steps, yaw0=base.yaw0, seed=base.seed,
+                             noise_std=base.noise_std if noisy else (0.0, 0.0, 0.0), **changes)
+    plant = replace(sc.plant, **changes)
+    if not noisy:
+        plant = replace(plant, yaw_model="constant", yaw_rate_std=0.0, noise_std=(0.0, 0.0, 0.0))
+    return plant
+
+
+def _run(task) -> dict:
+    """One closed loop of the matrix (a picklable task for ``--jobs``)."""
+    key, label, changes, noisy, kind, steps = task
+    sc = load_scenario(scenario_path(key))[0].with_settings(mode="persistent")
+    plant = _plant(sc, changes, noisy, kind)
+    t0 = time.perf_counter()
+    res = run_closed_loop(sc, options=RunOptions(steps=steps, plant=plant))
+    row = {"controller": key, "scheme": sc.controller, "condition": label, "noise": "noisy" if noisy else "clean",
+           "plant": kind, "plant_tau_s": plant.taus[0] if kind != "rotorpy" else np.nan,
+           "thrust_gain": plant.thrust_gain, "disturbance_y": plant.disturbance[1],
+           "lag_condition": label.startswith("lag") or label == "rotorpy",
+           **metrics(res, sc), "target_s": TARGET_S[sc.controller], "wall_s": time.perf_counter() - t0}
+    return row
+
+
+def run_matrix(quick: bool, steps: int, progress: bool = True, kind: str = "simulated", jobs: int = 1) -> pd.DataFrame:
+    conds = rotorpy_conditions() if kind == "rotorpy" else conditions(quick)
+    todo = [(k, lab, ch, noisy, kind, steps) for noisy in ((False,) if quick else (False, True))
+            for lab, ch in conds for k in CONTROLLERS]
     rows = []
-    scen = {k: load_scenario(scenario_path(k))[0].with_settings(mode="persistent") for k in CONTROLLERS}
-    todo = [(k, lab, ch, noisy) for noisy in ((False,) if quick else (False, True))
-            for lab, ch in conditions(quick) for k in CONTROLLERS]
-    for i, (key, label, changes, noisy) in enumerate(todo, 1):
-        sc = scen[key]
-        plant = replace(sc.plant, **changes)
-        if not noisy:
-            plant = replace(plant, yaw_model="constant", yaw_rate_std=0.0, noise_std=(0.0, 0.0, 0.0))
-        t0 = time.perf_counter()
-        res = run_closed_loop(sc, options=RunOptions(steps=steps, plant=plant))
-        row = {"controller": key, "scheme": sc.controller, "condition": label, "noise": "noisy" if noisy else "clean",
-               "plant_tau_s": plant.taus[0], "thrust_gain": plant.thrust_gain, "disturbance_y": plant.disturbance[1],
-               **metrics(res, sc), "target_s": TARGET_S[sc.controller]}
-        rows.append(row)
+
+    def report(i, row):
         if progress:
-            print(f"[{i}/{len(todo)}] {key:<24} {label:<20} {row['noise']:<6} "
+            print(f"[{i}/{len(todo)}] {row['controller']:<24} {row['condition']:<20} {row['noise']:<6} "
                   + (f"conv {row['convergence_s']:.1f} s, residual {1e3 * row['residual_m']:.1f} mm, "
-                     f"offset {1e3 * row['offset_m']:.1f} mm" if res.completed else f"STOPPED at k = {row['stopped_at_k']}")
-                  + f", worst {row['worst_ms']:.0f} ms ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
+                     f"offset {1e3 * row['offset_m']:.1f} mm" if row["completed"] else f"STOPPED at k = {row['stopped_at_k']}")
+                  + f", worst {row['worst_ms']:.0f} ms ({row['wall_s']:.1f} s)", file=sys.stderr, flush=True)
+
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(jobs) as pool:
+            for i, row in enumerate(pool.map(_run, todo), 1):
+                rows.append(row)
+                report(i, row)
+    else:
+        for i, task in enumerate(todo, 1):
+            rows.append(_run(task))
+            report(i, rows[-1])
     return pd.DataFrame(rows)
 
 
@@ -128,8 +174,8 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
     conditions, whether every target holds."""
     out = []
     for (key, noise), g in df.groupby(["controller", "noise"], sort=False):
-        lag = g[g["condition"].str.startswith("lag")]
-        mis = g[~g["condition"].str.startswith("lag")]
+        lag = g[g["lag_condition"]]
+        mis = g[~g["lag_condition"]]
         ok_conv = bool(lag["converged"].all() and (lag["convergence_s"] <= lag["target_s"]).all())
         out.append({"controller": key, "noise": noise,
                     "worst convergence over lags [s]": lag["convergence_s"].max() if lag["completed"].all() else np.nan,
@@ -178,10 +224,15 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=80, help="steps per run (default 80 = 8 s)")
     ap.add_argument("--quick", action="store_true", help="two lags and the two mismatches, clean only")
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--plant", choices=["simulated", "rotorpy"], default="simulated",
+                    help="the package's plant with the lag sweep (default) or rotorpy's Crazyflie")
+    ap.add_argument("--jobs", type=int, default=1, help="closed loops run at a time (default 1)")
     args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error(f"--jobs={args.jobs} must be at least 1")
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
-    df = run_matrix(args.quick, args.steps)
+    df = run_matrix(args.quick, args.steps, kind=args.plant, jobs=args.jobs)
     df.to_csv(os.path.join(args.out, "matrix.csv"), index=False)
     head = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
             f"{os.getloadavg()[0]:.1f} at the end; {time.perf_counter() - t0:.0f} s.\n\n")
@@ -191,7 +242,7 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "summary.md"), "w") as fh:
         fh.write(head + markdown(s))
     print(markdown(s))
-    if not args.no_figures:
+    if not args.no_figures and args.plant == "simulated":
         figures(df, args.out, args.steps)
     return 0
 

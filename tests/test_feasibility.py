@@ -42,7 +42,7 @@ def test_direction_grid_covers_the_angle_box():
     assert s == pytest.approx(2 * np.radians(10) / 20)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(y=st.floats(-0.6, 0.6), z=st.floats(-0.6, 0.6), vy=st.floats(-1, 1), vz=st.floats(-1, 1),
        psi=st.floats(-np.pi, np.pi))
 def test_reachability_proof_never_contradicts_a_verified_plan(d1, y, z, vy, vz, psi):

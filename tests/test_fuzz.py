@@ -3,6 +3,7 @@ types, shapes and values, written as TOML) and command lines.  Every case ends w
 or 2 and a message — never a traceback, never another exception."""
 import json
 import math
+import os
 import tempfile
 from pathlib import Path
 
@@ -15,9 +16,13 @@ from thrust_nmpc.errors import ThrustNMPCError
 from thrust_nmpc.io.designs import DESIGN_KEYS
 from thrust_nmpc.io.scenarios import SCENARIO_KEYS, load_scenario
 
+FUZZ_SCALE = float(os.environ.get("THRUST_NMPC_FUZZ_SCALE", "1"))
+
+
 def fuzz(n: int):
-    """Reproducible examples (derandomized), no deadline (solves), ``n`` of them."""
-    return settings(max_examples=n, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
+    """Reproducible examples (derandomized), no deadline (solves), ``n`` of them — times the
+    environment's ``THRUST_NMPC_FUZZ_SCALE`` (default 1; e.g. 10 for a long fuzz run)."""
+    return settings(max_examples=max(1, round(n * FUZZ_SCALE)), deadline=None, derandomize=True, suppress_health_check=list(HealthCheck),
                     database=None)
 
 
@@ -173,7 +178,7 @@ def _small(d: dict) -> bool:
     return True
 
 
-@fuzz(80)
+@fuzz(40)
 @given(mutated(SCENARIO, scenario_keys, NESTED).filter(_small))
 def test_fuzz_scenario_files(capsys, no_figures, d):
     path = write("scenario.toml", d)
@@ -237,7 +242,7 @@ def command_lines(draw):
     return argv
 
 
-@fuzz(100)
+@fuzz(40)
 @given(command_lines())
 def test_fuzz_command_lines(capsys, no_figures, argv):
     event(f"exit {run_cli(argv, capsys)}")

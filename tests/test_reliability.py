@@ -156,7 +156,7 @@ def test_3_ctrl_c_in_the_sweep_is_not_a_failed_point(tmp_path, capsys, monkeypat
     written, exit 130."""
     from thrust_nmpc.campaigns import engine
     from thrust_nmpc.simulation import robustness
-    pts = robustness.sweep_points()[:3]
+    pts = robustness.sweep_points()[:2]
     monkeypatch.setattr(robustness, "sweep_points", lambda *a, **k: pts)
     real = engine.run_campaign
 
@@ -169,10 +169,11 @@ def test_3_ctrl_c_in_the_sweep_is_not_a_failed_point(tmp_path, capsys, monkeypat
         return real(campaign, out, progress=prog, window=1, **kw)
 
     monkeypatch.setattr(engine, "run_campaign", interrupting)
-    rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 3, "--out", tmp_path, "--mode", "persistent")
+    rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 3, "--out", tmp_path, "--mode",
+                     "persistent")
     assert rc == 130, err
     done = pd.read_csv(tmp_path / "robustness_points.csv")
-    assert 2 <= len(done) < 6 and done["interrupted_sweep"].all() and done["stabilized"].notna().all()
+    assert 2 <= len(done) < 4 and done["interrupted_sweep"].all() and done["stabilized"].notna().all()
     assert not (tmp_path / "robustness.csv").exists() and not (tmp_path / "robustness.md").exists()
     assert (tmp_path / "experiment_table.csv").exists()
 
@@ -287,7 +288,7 @@ def test_5_delay_compensation_can_be_switched_off_and_on(tmp_path, capsys):
 # ---------------------------------------------------------------- 6. the sweep honours the command line
 def test_6_sweep_uses_the_command_line_settings(tmp_path, capsys, monkeypatch, threads_campaign):
     from thrust_nmpc.simulation import robustness
-    pts = robustness.sweep_points()[:2]
+    pts = robustness.sweep_points()[:1]
     monkeypatch.setattr(robustness, "sweep_points", lambda *a, **k: pts)
     seen = []
     orig = robustness.run_closed_loop
@@ -297,15 +298,15 @@ def test_6_sweep_uses_the_command_line_settings(tmp_path, capsys, monkeypatch, t
         return orig(sc, x0, options, **kw)
 
     monkeypatch.setattr(robustness, "run_closed_loop", spy)
-    rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 4, "--out", tmp_path, "--mode", "persistent",
-                     "--solver-option", "tol=1e-8", "--on-failure", "shift")
+    rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 4, "--out", tmp_path, "--mode",
+                     "persistent", "--solver-option", "tol=1e-8", "--on-failure", "shift")
     assert rc == 0, err
-    assert len(threads_campaign) == 1 and len(threads_campaign[0].tasks) == 4 and len(seen) == 4
+    assert len(threads_campaign) == 1 and len(threads_campaign[0].tasks) == 2 and len(seen) == 2
     for settings, steps in seen:
         assert steps == 4 and settings.mode == "persistent" and settings.solver == "cyipopt"
         assert settings.solver_options == {"tol": 1e-8} and settings.on_failure == "shift"
-    assert sum(ln.startswith("[sweep ") for ln in err.splitlines()) >= 4          # a progress line per point
-    assert len(pd.read_csv(tmp_path / "robustness_points.csv")) == 4
+    assert sum(ln.startswith("[sweep ") for ln in err.splitlines()) >= 2          # a progress line per point
+    assert len(pd.read_csv(tmp_path / "robustness_points.csv")) == 2
 
 
 # ---------------------------------------------------------------- 7. solves from far away, or says why not

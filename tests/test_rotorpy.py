@@ -99,6 +99,24 @@ def test_delay_queue_and_thrust_gain(vehicle):
     assert cols["delay_steps"] == 1 and set(cols) >= {"phi_true", "theta_true", "yaw_true", "T_true"}
 
 
+def test_constant_disturbance_accelerates_the_hovering_vehicle(vehicle):
+    """A constant world-frame acceleration d (a steady wind): at hover for 0.5 s without rotor drag
+    the vehicle moves by d t²/2 and gains d t exactly; rotor drag (rotorpy's default) takes some of
+    the velocity (about 6 % here), never adds to it."""
+    for aero in (False, True):
+        pl = RotorpyPlant(vehicle, PlantSettings(kind="rotorpy", disturbance=(0.0, 0.3, 0.0)), inner_rate_hz=100.0,
+                          integrator="RK23", aero=aero)
+        pl.reset(np.zeros(6))
+        for k in range(5):
+            pl.advance(k, vehicle.u_e)
+        x = pl.state
+        if not aero:
+            assert x[4] == pytest.approx(0.15, rel=1e-6) and x[1] == pytest.approx(0.0375, rel=1e-6)
+        else:
+            assert 0.85 * 0.15 < x[4] < 0.15 and 0.85 * 0.0375 < x[1] < 0.0375
+        assert abs(x[0]) < 1e-6 and abs(x[2]) < 1e-3
+
+
 def test_noise_is_seeded_and_restarts_on_reset(vehicle):
     a = _plant(vehicle, rate=100.0, noise_std=(0.01, 0.1, 0.01), seed=3)
     b = _plant(vehicle, rate=100.0, noise_std=(0.01, 0.1, 0.01), seed=3)

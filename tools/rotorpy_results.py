@@ -9,7 +9,8 @@
    linearised loop ``attitude_transfer_function``), and the first-order fits of ``thrust-nmpc
    identify`` with and without dead time.
 2. The paper's controllers (the translational-model NMPC-t of Table III and u-NMPC of Table IV,
-   as in ``scenarios/experiment-*.toml``, uncompensated) on rotorpy from Section VI's x0 for 8 s,
+   as in ``scenarios/experiment-*-paper.toml``, uncompensated; the flight controllers on rotorpy are
+   ``benchmarks/flight_matrix.py --plant rotorpy``) on rotorpy from Section VI's x0 for 8 s,
    with and without the one-step delay, without and with the experiment files' measurement
    noise, with a 3 % thrust deficit, and with the delay compensated (``delay_steps`` = 1: the
    controller predicts through its own pending input); every metric from ``thrust_nmpc.simulation.metrics``
@@ -86,7 +87,7 @@ def inner_loop(out: Path) -> str:
 
 def closed_loops(out: Path, steps: int, labels=()) -> str:
     runs = []
-    for key in ("experiment-nmpc-t", "experiment-u-nmpc"):
+    for key in ("experiment-nmpc-t-paper", "experiment-u-nmpc-paper"):
         sc, paper = load_scenario(scenario_path(key))
         sc = sc.with_settings(mode="persistent", delay_steps=0)
         base = plant_of_kind(sc.plant, "rotorpy")          # the file's delay (1), noise, seed
@@ -94,7 +95,7 @@ def closed_loops(out: Path, steps: int, labels=()) -> str:
         variants = [("delay 1", quiet), ("no delay", replace(quiet, delay_steps=0)),
                     ("delay 1, noise", base), ("no delay, noise", replace(base, delay_steps=0)),
                     ("no delay, thrust 0.97", replace(quiet, delay_steps=0, thrust_gain=0.97))]
-        if key == "experiment-nmpc-t":
+        if key == "experiment-nmpc-t-paper":
             variants.append(("delay 1, on_failure=shift", quiet))
         variants.append(("delay 1, compensated", quiet))
         for label, ps in variants:

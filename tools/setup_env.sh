@@ -20,7 +20,7 @@ fi
 
 stamp="$venv/.thrust_nmpc-installed"
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
-if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && "$venv/bin/python" -c "import thrust_nmpc, pyomo, cyipopt, pytest, hypothesis" 2>/dev/null; then
+if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && "$venv/bin/python" -c "import thrust_nmpc, pyomo, cyipopt, pytest, xdist, hypothesis" 2>/dev/null; then
   echo "[setup] Python dependencies installed: skipped pip"
 else
   echo "[setup] installing thrust_nmpc and its dependencies into .venv"

@@ -50,7 +50,7 @@ def flight_audit_margins(design: FlightDesign, e: np.ndarray, psi: np.ndarray, d
     veh, loop, lay = spec.vehicle, spec.loop, spec.layout
     nz = lay.nz
     disc = Discretisation.of(loop, veh.dt, lay)
-    xs = np.stack([target_state(di if lay.disturbance else np.zeros(3), p, loop, lay, veh.g) for di, p in zip(d, psi)])
+    xs = target_state(d if lay.disturbance else np.zeros_like(d), psi, loop, lay, veh.g)
     e_full = np.zeros((len(e), lay.nx))
     e_full[:, :nz] = e
     x = xs + from_yaw_frame(e_full, psi)

@@ -397,14 +397,16 @@ def deviation_array(x, psi, loop: InnerLoop, layout: Layout, g: float) -> tuple[
 
 
 def target_state(d, psi, loop: InnerLoop, layout: Layout, g: float) -> np.ndarray:
-    """x_s (nx,): the steady state at the origin against the bias ``d`` (zeros without bias states)."""
-    x = np.zeros(layout.nx)
+    """x_s (..., nx): the steady state at the origin against the bias ``d`` (..., 3) at the yaw
+    ``psi`` (...) (zeros in the bias states without them); vectorised over the leading axes."""
+    d, psi = np.asarray(d, float), np.asarray(psi, float)
+    x = np.zeros(np.broadcast_shapes(d.shape[:-1], psi.shape) + (layout.nx,))
     if layout.disturbance:
-        x[layout.i_disturbance] = d
-        y_s, _ = steady_state_terms(np.asarray(d, float), float(psi), g, loop)
+        x[..., layout.i_disturbance] = d
+        y_s, _ = steady_state_terms(np.moveaxis(d, -1, 0), psi, g, loop)
     else:
         y_s = hover_outputs(g)
-    x[6], x[7] = y_s[1], y_s[2]
+    x[..., 6], x[..., 7] = y_s[1], y_s[2]
     if layout.thrust:
-        x[8] = y_s[0]
+        x[..., 8] = y_s[0]
     return x

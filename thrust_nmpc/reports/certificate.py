@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ..certificates.audit import AuditReport, audit_design
@@ -116,7 +118,16 @@ def verdict(d: Design | FlightDesign, audit: AuditReport | None = None, N: int |
     return ok, text
 
 
+_AUDITS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def audit(d: Design | FlightDesign, **kwargs) -> AuditReport:
     """The numerical audit that fits the design: Propositions 1-4's (:func:`audit_design`) or the
-    inner-loop design's (:func:`audit_flight_design`); ``kwargs`` are their sampling sizes."""
-    return audit_flight_design(d, **kwargs) if isinstance(d, FlightDesign) else audit_design(d, **kwargs)
+    inner-loop design's (:func:`audit_flight_design`); ``kwargs`` are their sampling sizes.  The
+    audits are seeded, hence deterministic: a design (frozen) audited twice with the same sizes
+    (a run's verdict, then its Table V row) is audited once."""
+    memo = _AUDITS.setdefault(d, {})
+    key = tuple(sorted(kwargs.items()))
+    if key not in memo:
+        memo[key] = audit_flight_design(d, **kwargs) if isinstance(d, FlightDesign) else audit_design(d, **kwargs)
+    return memo[key]

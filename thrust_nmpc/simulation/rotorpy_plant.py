@@ -39,7 +39,10 @@ when the controller's ``T_limit`` exceeds the rotors' range.
 **Settings** (:class:`~thrust_nmpc.simulation.plant.PlantSettings` with ``kind = "rotorpy"``): the
 plant honours ``delay_steps`` (the input computed from x_k is applied from k + delay_steps; before
 the first one arrives the vehicle hovers at u_e), ``thrust_gain`` (applied / commanded collective
-thrust: a thrust-coefficient error), ``yaw0`` (commanded yaw, and the initial yaw), ``noise_std``
+thrust: a thrust-coefficient error), ``disturbance`` (a constant world-frame acceleration [m/s²], e.g. a
+steady wind: after each of rotorpy's inner steps of length h the plant adds its exact contribution
+x += d h²/2, v += d h — an operator split whose only error is rotor drag evaluated at the velocity
+before the kick, O(h) with h = 2 ms), ``yaw0`` (commanded yaw, and the initial yaw), ``noise_std``
 (seeded Gaussian noise on the measured position, velocity and yaw) and ``seed``.  The fields that
 emulate a vehicle (``attitude_tau``, the yaw models, ...) are errors when not at their defaults:
 rotorpy simulates the vehicle itself.  rotorpy-specific options are constructor arguments:
@@ -71,7 +74,7 @@ log = logging.getLogger(__name__)
 
 INSTALL_HINT = "pip install 'thrust_nmpc[rotorpy]' (or: pip install rotorpy)"
 ROTORPY_G = 9.81        # rotorpy's gravity (Multirotor.g), fixed in its source
-HONOURED = ("kind", "delay_steps", "thrust_gain", "yaw0", "noise_std", "seed")
+HONOURED = ("kind", "delay_steps", "thrust_gain", "disturbance", "yaw0", "noise_std", "seed")
 LOG_COLUMNS = ("T_cmd", "phi_cmd", "theta_cmd", "T_meas", "phi_meas", "theta_meas", "psi_meas")
 
 
@@ -254,8 +257,13 @@ class RotorpyPlant:
     def hold(self, u, inner_steps: int, k: int | None = None) -> None:
         """Hold the command ``u`` (no latency) for ``inner_steps`` steps of rotorpy's loop."""
         ctrl = self.control(u)
+        d = np.asarray(self.s.disturbance, float)
+        h = self.inner_dt
         for _ in range(int(inner_steps)):
-            self.rp = self.multirotor.step(self.rp, ctrl, self.inner_dt)
+            self.rp = self.multirotor.step(self.rp, ctrl, h)
+            if d.any():                 # the constant acceleration, split off (module doc)
+                self.rp["x"] = self.rp["x"] + 0.5 * h * h * d
+                self.rp["v"] = self.rp["v"] + h * d
         if not all(np.all(np.isfinite(v)) for v in self.rp.values()):
             raise SimulationError(f"rotorpy plant{'' if k is None else f' at k={k}'}: the state is not finite")
 

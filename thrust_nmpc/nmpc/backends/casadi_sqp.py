@@ -112,7 +112,7 @@ from ..problem import NMPCProblem
 from ..result import SUCCESS, hpipm_status, status_from_name, succeeded
 from . import casadi as _cas
 from . import hpipm as _hpipm
-from .casadi import CasadiNLP, CasadiSolver, CompiledBackend, CompiledNLP, FastCall, NLPSolution, _casadi
+from .casadi import CasadiNLP, CasadiSolver, CompiledBackend, CompiledNLP, FastCall, NLPSolution, _casadi, _interruptible, _raise_if_interrupted
 
 log = logging.getLogger(__name__)
 
@@ -650,17 +650,20 @@ class RtiBackend(SqpBackend):
         np.add(self._lin.res[1], self._Hwp @ dp, out=qa[1])
         t2 = time.perf_counter()
         try:
-            st, note = self._solve_qp()
-            t3 = time.perf_counter()
-            qr = self._qp.res                    # x cost lam_a lam_x
-            dw = qr[0]
-            w = self._w_lin + dw
-            fg = self._fg
-            fg.arg[0][:], fg.arg[1][:] = w, pval
-            fg()
+            with _interruptible() as interrupt:
+                st, note = self._solve_qp()
+                t3 = time.perf_counter()
+                qr = self._qp.res                    # x cost lam_a lam_x
+                dw = qr[0]
+                w = self._w_lin + dw
+                fg = self._fg
+                fg.arg[0][:], fg.arg[1][:] = w, pval
+                fg()
         except Exception as exc:        # a crashed solve is reported, never used
             self._converge_next = True
+            _raise_if_interrupted(interrupt)
             return self._crashed(exc, t1 - t0, time.perf_counter() - t1)
+        _raise_if_interrupted(interrupt)
         f, defect = float(fg.res[0][0]), float(fg.res[1][0])
         iters = int(st.get("iter_count", -1))
         message = f"RTI: HPIPM status {st.get('return_status')} after {iters} iterations{note}; NLP infeasibility {defect:.2g}"
@@ -673,7 +676,9 @@ class RtiBackend(SqpBackend):
             status = "rti"
         sol = NLPSolution(False, status, w, lam_g, lam_x, f, 1, message, st)
         if status == "rti" and defect > self.max_defect:       # the linearisation is off: converge
-            conv = self.compiled.solve(w, pval, lam_g, lam_x)
+            with _interruptible() as interrupt:
+                conv = self.compiled.solve(w, pval, lam_g, lam_x)
+            _raise_if_interrupted(interrupt)
             sol = conv._replace(iterations=1 + max(conv.iterations, 0),
                                 message=message + f" > rti.max_defect = {self.max_defect:g}: converged SQP from "
                                         f"the RTI plan: {conv.message}")
