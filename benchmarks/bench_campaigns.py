@@ -1,12 +1,16 @@
 """Throughput of the campaign engine with 1 and 2 workers, side by side in one run (repeated):
 feasibility solves (X_N slice lines of Scenario 1's design), 60-step closed loops (Scenario 3,
-compiled CasADi), and empty tasks (the engine's own per-task cost).  Prints tasks/s, the ratio
+compiled CasADi), and empty tasks (the engine's own per-task cost).  Each worker is warmed first
+(imports and the controller its cache keeps: CasADi compiles Scenario 3's NLP once per process),
+so the rates are a long campaign's.  Prints tasks/s, the ratio
 2 workers / 1 worker, and the per-task overhead as a share of a closed loop's time.
 
     .venv/bin/python benchmarks/bench_campaigns.py [--repeat 2] [--loops 24] [--lines 24]
 """
 import argparse
 import os
+import shutil
+import tempfile
 import time
 
 import numpy as np
@@ -27,7 +31,14 @@ def campaigns(loops: int, lines: int):
     cl = Campaign("closed-loops", [Task(f"c{i}", closed_loop_point, (sc3, sc3.x0 + np.r_[rng.uniform(-.1, .1, 3), 0, 0, 0],
                                                                        0.0, 60)) for i in range(loops)])
     null = Campaign("empty", [Task(f"n{i}", sleep_task, (i,)) for i in range(400)])
-    return feas, cl, null, 25
+    return feas, cl, null, 25, sc3
+
+
+def _warm(sc3) -> None:
+    """On a worker: the imports and Scenario 3's compiled controller (the per-process cache), so
+    that the timed campaigns measure throughput, not each worker's one-off CasADi compilation."""
+    from thrust_nmpc.analysis.regions import closed_loop_point
+    closed_loop_point(sc3, sc3.x0, 0.0, 2)
 
 
 def main():
@@ -39,17 +50,20 @@ def main():
     ap.add_argument("--loops", type=int, default=24)
     ap.add_argument("--lines", type=int, default=24)
     a = ap.parse_args()
-    feas, cl, null, per_line = campaigns(a.loops, a.lines)
+    feas, cl, null, per_line, sc3 = campaigns(a.loops, a.lines)
     print(f"load average before: {os.getloadavg()}")
-    res = {}
+    res, warm = {}, {}
+    work = tempfile.mkdtemp(prefix="bench_campaigns-")      # fresh stores: nothing resumes
     for rep in range(a.repeat):
         for n in (1, 2):
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                               silence_logs=50) as cluster, Client(cluster) as c:
-                c.run(lambda: __import__("thrust_nmpc.analysis.regions") and None)    # warm imports
+                t0 = time.perf_counter()
+                c.run(_warm, sc3)                          # imports and the compiled controller, every worker
+                warm[n] = time.perf_counter() - t0
                 for camp in (feas, cl, null):
                     t0 = time.perf_counter()
-                    r = run_campaign(camp, f"/tmp/bench_campaigns/{camp.name}-{n}-{rep}", client=c, restart=True)
+                    r = run_campaign(camp, os.path.join(work, f"{camp.name}-{n}-{rep}"), client=c, restart=True)
                     wall = time.perf_counter() - t0
                     busy = float(r.table.groupby("task")["task_s"].first().sum())
                     res.setdefault((camp.name, n), []).append((len(camp.tasks) / wall, busy / len(camp.tasks), wall))
@@ -69,7 +83,10 @@ def main():
           f"{overhead * 1e3:.1f} ms = {100 * overhead / cl1[1]:.1f} % of a closed loop")
     e1 = max(res[("empty", 1)])
     print(f"empty tasks: {e1[0]:.0f} tasks/s on 1 worker ({1e3 / e1[0]:.1f} ms per task)")
+    print("per-worker warm-up (imports, Scenario 3's CasADi compilation), not in the rates: "
+          + ", ".join(f"{n} worker(s) {w:.1f} s" for n, w in sorted(warm.items())))
     print(f"load average after: {os.getloadavg()}")
+    shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":
