@@ -108,6 +108,16 @@ def test_cli_identify_prints_and_writes_the_snippet(rotorpy_log, tmp_path, capsy
     table = tomllib.loads(snippet.read_text())["inner_loop"]
     assert set(table) == {"tau_roll", "gain_roll", "tau_pitch", "gain_pitch", "tau_thrust", "gain_thrust"}
     assert table["tau_thrust"] == pytest.approx(0.072, rel=0.03)
+    # the snippet pastes into a vehicle file in place of its [inner_loop] table
+    from thrust_nmpc.io.designs import load_inner_loop, load_vehicle
+    from thrust_nmpc.io.resources import packaged_file
+    base = packaged_file("models", "crazyflie2.toml").read_text().split("[inner_loop]")[0]
+    vehicle = tmp_path / "my-crazyflie.toml"
+    vehicle.write_text(base + snippet.read_text())
+    load_vehicle(vehicle)
+    loop = load_inner_loop(vehicle)
+    assert loop.tau_roll == pytest.approx(table["tau_roll"]) and loop.gain_thrust == pytest.approx(table["gain_thrust"])
+    assert loop.tau_thrust == pytest.approx(table["tau_thrust"]) and loop.substeps == 2     # InnerLoop's default
     assert main(["identify", str(log), "--axes", "roll", "--json"]) == 0
     assert '"tau"' in capsys.readouterr().out
 
