@@ -4,6 +4,8 @@
 # Several hours on 2 cores (the closed loops that do not converge dominate).  Every campaign resumes
 # where it stopped: re-run the script after an interruption.
 #   bash benchmarks/regions.sh [OUT] [PART...]     PART: xn uloc certified unmpc flight paper153 report
+#   WIDE_SLICES="y,vy" bash benchmarks/regions.sh ...   only these wide (closed-loop) slices of u-NMPC
+#   and of the flight u-NMPC (default all three; results/campaigns.md says which were run)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 OUT=${1:-results/regions}
@@ -14,6 +16,7 @@ Q="--quiet --workers 2"
 hw() { local a=$1 b=$2; echo "--half-width $a=$3 --half-width $b=$4"; }
 has() { [[ " $PARTS " == *" $1 "* ]]; }
 SLICES="y,vy x,y y,z"
+WIDE_SLICES=${WIDE_SLICES:-$SLICES}
 # the windows: X_N of the paper's NMPC-t and the certified sets (±0.6 m, ±1.5 m/s, the defaults);
 # the closed-loop regions of the paper's controllers (±24 m, ±16 m/s) and of the flight u-NMPC (±8)
 WIDE_P="--half-width x=24 --half-width y=24 --half-width z=24 --half-width vy=16"
@@ -41,7 +44,7 @@ fi
 if has unmpc; then     # u-NMPC's empirical regions (closed loops of 20 s, casadi_sqp with IPOPT fallback)
   $T rays 3 --horizon 10 --only empirical --directions 40 --r-max 40 --ray-tol 0.5 --steps 200 --out $OUT/u-nmpc-N10/rays-empirical $Q
   $T rays 3 --horizon 12 --only empirical --directions 40 --r-max 40 --ray-tol 0.5 --steps 200 --out $OUT/u-nmpc-N12/rays-empirical $Q
-  for s in $SLICES; do
+  for s in $WIDE_SLICES; do
     $T roa 3 --horizon 10 --only empirical --slice $s --grid 17x17 $WIDE_P --steps 200 --out $OUT/u-nmpc-N10/${s/,/-}-wide $Q
   done
   $T roa 3 --horizon 12 --only empirical --slice y,vy --grid 17x17 $WIDE_P --steps 200 --out $OUT/u-nmpc-N12/y-vy-wide $Q
@@ -51,7 +54,7 @@ if has flight; then    # the inner-loop-aware flight controllers on their augmen
   $T rays experiment-nmpc-t --directions 60 --out $OUT/flight-nmpc-t/rays $Q
   $T rays experiment-u-nmpc --only certified --directions 30 --r-max 0.05 --ray-tol 0.0005 --out $OUT/flight-u-nmpc/rays-certified $Q
   $T rays experiment-u-nmpc --only empirical --directions 30 --r-max 16 --ray-tol 0.25 --steps 150 --out $OUT/flight-u-nmpc/rays-empirical $Q
-  for s in $SLICES; do
+  for s in $WIDE_SLICES; do
     $T roa experiment-u-nmpc --only empirical --slice $s --grid 13x13 $WIDE_F --steps 150 --out $OUT/flight-u-nmpc/${s/,/-}-wide $Q
   done
 fi
