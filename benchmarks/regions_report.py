@@ -25,7 +25,10 @@ DIRS = ["d_x", "d_y", "d_z", "d_vx", "d_vy", "d_vz"]
 
 
 def read(path) -> pd.DataFrame | None:
+    """A campaign's CSV, or its gzipped copy (the large X_N slices are committed as .csv.gz)."""
     p = OUT / path
+    if not p.exists():
+        p = p.with_name(p.name + ".gz")
     if not p.exists():
         return None
     t = pd.read_csv(p)
