@@ -238,9 +238,11 @@ class StagewiseSQP:
         w, g, p = nlp.w, nlp.g, nlp.p
         nw, ng = w.shape[0], g.shape[0]
         lam_g, lam_x = ca.SX.sym("lam_g", ng), ca.SX.sym("lam_x", nw)
-        H, gradL = ca.hessian(lagrangian(nlp, hessian, 1.0, lam_g), w)
+        L = lagrangian(nlp, hessian, 1.0, lam_g)
+        H, gradL = ca.hessian(L, w)
         J = ca.jacobian(g, w)
         gf = ca.gradient(nlp.f, w)
+        self._sym = (w, p, lam_g, ca.gradient(L, w))  # for the RTI's embedding (the Hessian's Lagrangian)
         if hessian == "gauss-newton":
             gradL = gf + ca.mtimes(J.T, lam_g)
         # stages: u(k) for k < N, x(k) for k >= 1 (x(0) eliminated); gap rows of k; rows of stage k
@@ -301,8 +303,11 @@ class StagewiseSQP:
         pr, co = kkt_function(nlp, HPIPM_INF, free_multipliers=False)(w, g, lam_g, lam_x)
         kkt = ca.vertcat(pr, ca.norm_inf(gradL + lam_x), co)
         varying, const = [], {}
+        self._exprs = {f: ca.vertcat(*parts[f]) for f in self.FIELDS}
+        self._grad_rows = {"q": [i for k in range(N + 1) for i in ix[k]], "r": [i for k in range(N + 1) for i in iu[k]]}
+        self._embedding = None
         for f in self.FIELDS:
-            e = ca.vertcat(*parts[f])
+            e = self._exprs[f]
             if e.is_constant():
                 const[f] = np.array(ca.evalf(e), float).ravel()
             else:
@@ -345,6 +350,69 @@ class StagewiseSQP:
         self._lam_lb, self._lam_ub, self._bvar = qp.index("lam_lb"), qp.index("lam_ub"), cat(bvar)
         self._lam_lg, self._lam_ug, self._rows = qp.index("lam_lg"), qp.index("lam_ug"), cat(rows)
         self._free = np.setdiff1d(np.arange(nw), self._bvar)
+        self.varying = tuple(f for f, _ in varying)
+        self._t_lg, self._t_ug = qp.index("t_lg"), qp.index("t_ug")
+        self._row_lower = np.array([bool(fin(lbg[r])) for r in self._rows], bool)
+        self._row_upper = np.array([bool(fin(ubg[r])) for r in self._rows], bool)
+
+    #: QP fields that the parameters move in the real-time iteration's initial-value embedding: the
+    #: gaps' constant b, the rows' bounds (through g) and the gradient (through ∂(∇_w L)/∂p)
+    EMBEDDED = ("b", "q", "r", "lg", "ug")
+
+    def embedding(self) -> tuple[FastCall, tuple]:
+        """The initial-value embedding of the real-time iteration (:class:`RtiBackend`), on this QP:
+        a function (w, p, λ_g) -> the sensitivities ∂/∂p of the QP fields in :attr:`EMBEDDED`
+        (dense, column-major, one output per field, in the order of the returned names; fields
+        without entries left out) — b and the rows' bounds from this QP's own expressions, q and r
+        the rows of ∂(∇_w L)/∂p of the Lagrangian whose Hessian the QP uses, as the CasADi-conic
+        RTI's gradient correction.  Built on first use.  Raises ``ValueError`` when a field that
+        the parameters move is one of the constant blocks bound once (it could not be corrected
+        in place)."""
+        if self._embedding is None:
+            ca = _casadi()
+            w, p, lam_g, gradL = self._sym
+            names, outs = [], []
+            for f in self.EMBEDDED:
+                e = self._exprs[f] if f not in self._grad_rows else gradL[self._grad_rows[f]]
+                if e.numel() == 0:
+                    continue
+                S = ca.jacobian(e, p)
+                if f not in self.varying and S.nnz():
+                    raise ValueError(f"the QP field {f} is bound as a constant but depends on the parameters")
+                if S.nnz():
+                    names.append(f)
+                    outs.append(ca.densify(S))
+            self._embedding = (FastCall(ca.Function("rti_embedding", [w, p, lam_g], outs), rebind=False),
+                               tuple(names))
+        return self._embedding
+
+    def solve_qp(self) -> tuple[int, int]:
+        """HPIPM on the QP in its arrays, hot-started from the point in ``qp.flat``; solved again
+        from HPIPM's own initial point when the hot start does not reach the tolerances within
+        ``hot_iter_max`` iterations.  Returns (HPIPM's status, its iterations in all)."""
+        st, n = self.qp.solve(3, self.hot_iter_max)
+        if st != 0:
+            st, m = self.qp.solve(0, self.cold_iter_max)
+            n += m
+        return st, n
+
+    def hot_start(self, hot: np.ndarray) -> None:
+        """Write a hot start (the ``hot`` output of :attr:`fun`) to HPIPM's solution; the rows'
+        slacks made those of the rows' bounds in the QP's arrays now (the embedding moves them)."""
+        flat, d = self.qp.flat, self.qp.data
+        flat[self._hot] = hot
+        if self._rows.size:
+            flat[self._t_lg] = np.where(self._row_lower, -d["lg"], 1.0)
+            flat[self._t_ug] = np.where(self._row_upper, d["ug"], 1.0)
+
+    def read_step(self, w: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray) -> None:
+        """The QP's solution into an SQP iterate, in place: w += the step; the multipliers of the
+        gaps (π, scaled back), of the rows and of the bounds (upper minus lower, CasADi's sign)."""
+        flat = self.qp.flat
+        w[self._w_of_ux] += flat[self._ux]
+        lam_g[self._gap] = self._pi_scale * flat[self._pi]
+        lam_g[self._rows] = flat[self._lam_ug] - flat[self._lam_lg]
+        lam_x[self._bvar] = flat[self._lam_ub] - flat[self._lam_lb]
 
     @staticmethod
     def _check_stagewise(H, J, iu, ix, gap, rows) -> None:
@@ -407,20 +475,14 @@ class StagewiseSQP:
                 break
             flat[self._hot] = res[2]                  # hot start at the current point
             t1 = time.perf_counter()
-            st, n = qp.solve(3, self.hot_iter_max)
-            if st != 0:                               # from HPIPM's own initial point
-                st, m = qp.solve(0, self.cold_iter_max)
-                n += m
+            st, n = self.solve_qp()
             t_qp += time.perf_counter() - t1
             ipm.append(n)
             if st != 0:
                 status = hpipm_status(st)
                 note = f"; HPIPM status {st} at QP {it + 1}"
                 break
-            w[self._w_of_ux] += flat[self._ux]
-            lam_g[self._gap] = self._pi_scale * flat[self._pi]
-            lam_g[self._rows] = flat[self._lam_ug] - flat[self._lam_lg]
-            lam_x[self._bvar] = flat[self._lam_ub] - flat[self._lam_lb]
+            self.read_step(w, lam_g, lam_x)
         ok = status == "optimal"
         self._quiet = ok and not ipm
         self.timings = {"function evaluations (CasADi)": t_fun, "QPs (HPIPM)": t_qp}
@@ -549,10 +611,18 @@ class SqpBackend(CompiledBackend):
 
 class RtiBackend(SqpBackend):
     """``casadi_sqp_rti``: one real-time SQP iteration per step (module doc), registered for
-    ``(mode="persistent", solver="casadi_sqp_rti")``.  The linearisation, the QP and the plan
-    check are CasADi functions called through :class:`~.casadi.FastCall` buffers that share their
-    arrays (the linearisation's Jacobian is the QP's constraint matrix), so a step moves no data
-    between Python and CasADi but the measurement and the plan."""
+    ``(mode="persistent", solver="casadi_sqp_rti")``.
+
+    Its feedback QP is the converged path's stage-wise QP whenever that exists (the **direct**
+    path): :class:`StagewiseSQP`'s QP-data function evaluated at the prepared linearisation point,
+    its persistent :class:`~.hpipm.OcpQP` hot-started from the shifted multipliers, and the
+    initial-value embedding added to the QP's arrays in place (:meth:`StagewiseSQP.embedding`).
+    Without it (``direct=False``, the ``"convexified"`` Hessian, an NLP that is not stage-wise,
+    no loadable HPIPM), and for a step whose direct QP HPIPM does not solve, the QP goes to
+    CasADi's ``conic("hpipm")`` on the same linearisation (with the exact Hessian: once more with
+    the convexified one when that fails).  The linearisations, the QPs and the plan check are
+    CasADi functions called through :class:`~.casadi.FastCall` buffers that share their arrays, so a
+    step moves no data between Python and CasADi but the measurement and the plan."""
 
     name = "casadi-sqp-rti"
     realtime = True
@@ -570,7 +640,8 @@ class RtiBackend(SqpBackend):
         H, gradL = ca.hessian(L, nlp.w)
         H = ca.project(H, H.sparsity() + ca.Sparsity.diag(nw))   # with its diagonal, as convexify's
         J = ca.jacobian(nlp.g, nlp.w)
-        # linearisation: H, ∇f, J, g and the sensitivities ∂g/∂p, ∂(∇_w L)/∂p (dense, column-major)
+        # the CasADi-conic path's linearisation: H, ∇f, J, g and the sensitivities ∂g/∂p,
+        # ∂(∇_w L)/∂p (dense, column-major)
         self._lin = FastCall(ca.Function("rti_prepare", [nlp.w, nlp.p, lam_g], [
             H, ca.gradient(nlp.f, nlp.w), J, nlp.g, ca.densify(ca.jacobian(nlp.g, nlp.p)),
             ca.densify(ca.jacobian(gradL, nlp.p))]), rebind=False)
@@ -590,6 +661,24 @@ class RtiBackend(SqpBackend):
             self._convexify.bind_arg(0, self._lin.res[0])
         self._always_convex = c.hessian == "convexified"
         self._free = np.flatnonzero(~np.isfinite(nlp.lbx) & ~np.isfinite(nlp.ubx))
+        # the direct path: the stage-wise QP's fields that the embedding moves, their
+        # sensitivities (rows: the field's entries, columns: p) and their values at the prepared point
+        self.direct = False
+        self._emb = []
+        if c.stagewise is not None:
+            sw = c.stagewise
+            try:
+                emb, names = sw.embedding()
+            except ValueError as exc:
+                log.warning("casadi_sqp_rti: the direct HPIPM QP is not available (%s); CasADi's HPIPM "
+                            "interface solves every feedback QP", exc)
+            else:
+                for i in range(3):                          # (w, p, λ_g): the QP-data function's inputs
+                    emb.bind_arg(i, sw.fun.arg[i])
+                self._embedding = emb
+                self._emb = [(sw.qp.data[f], emb.res[i].reshape(npar, -1).T, np.zeros(sw.qp.data[f].size))
+                             for i, f in enumerate(names)]
+                self.direct = True
         self.timings: dict = {}
         self.setup_s = time.perf_counter() - t0
 
@@ -609,11 +698,33 @@ class RtiBackend(SqpBackend):
             self._prepared = False
             return 0.0
         psi = self._psi if psi is None else float(psi)
-        nlp = self.compiled.nlp
-        w, lam_g, _, x_pred = self._shifted(psi)
+        w, lam_g, lam_x, x_pred = self._shifted(psi)
         t1 = time.perf_counter()
         pval = self._parameters(x_pred, psi).copy()      # linearised at the predicted measurement
-        lin, qa = self._lin, self._qp.arg
+        if self.direct:
+            self._prepare_direct(w, pval, lam_g, lam_x)
+        else:
+            self._prepare_conic(w, pval, lam_g)
+        self._w_lin, self._p_lin, self._lam_lin, self._prepared = w, pval, (lam_g, lam_x), True
+        t2 = time.perf_counter()
+        self.timings = {"prepare: shift (Python)": t1 - t0, "prepare: linearisation (CasADi)": t2 - t1}
+        return t2 - t0
+
+    def _prepare_direct(self, w, pval, lam_g, lam_x) -> None:
+        """The stage-wise QP at (w, p, λ): its data straight into HPIPM's arrays, the hot start, and
+        the embedding's sensitivities (:meth:`StagewiseSQP.embedding`)."""
+        sw = self.compiled.stagewise
+        a = sw.fun.arg
+        a[0][:], a[1][:], a[2][:], a[3][:] = w, pval, lam_g, lam_x
+        a[3][sw._free] = 0.0                         # no bound, no multiplier
+        sw.fun()
+        self._embedding()
+        for arr, _, base in self._emb:
+            base[:] = arr
+
+    def _prepare_conic(self, w, pval, lam_g) -> None:
+        """The linearisation of the CasADi-conic path at (w, p, λ_g) and its QP's fixed parts."""
+        nlp, lin, qa = self.compiled.nlp, self._lin, self._qp.arg
         lin.arg[0][:], lin.arg[1][:], lin.arg[2][:] = w, pval, lam_g
         lin()
         if self._always_convex:
@@ -625,10 +736,6 @@ class RtiBackend(SqpBackend):
         self._lba0, self._uba0 = nlp.lbg - g, nlp.ubg - g
         np.subtract(nlp.lbx, w, out=qa[5])
         np.subtract(nlp.ubx, w, out=qa[6])
-        self._w_lin, self._p_lin, self._prepared = w, pval, True
-        t2 = time.perf_counter()
-        self.timings = {"prepare: shift (Python)": t1 - t0, "prepare: linearisation (CasADi)": t2 - t1}
-        return t2 - t0
 
     # ------------------------------------------------------------------ feedback
     def solve(self, x: np.ndarray, psi: float, guess=None):
@@ -643,19 +750,19 @@ class RtiBackend(SqpBackend):
         t1 = time.perf_counter()
         pval = self._parameters(x, psi)
         dp = pval - self._p_lin                  # the initial-value embedding (module doc)
-        corr = self._Jp @ dp
-        qa = self._qp.arg
-        np.subtract(self._lba0, corr, out=qa[3])
-        np.subtract(self._uba0, corr, out=qa[4])
-        np.add(self._lin.res[1], self._Hwp @ dp, out=qa[1])
-        t2 = time.perf_counter()
         try:
             with _interruptible() as interrupt:
-                st, note = self._solve_qp()
+                if self.direct:
+                    st, note, w, lam_g, lam_x = self._feedback_direct(dp)
+                    if not st["success"]:             # CasADi's HPIPM interface on the same linearisation
+                        first = st
+                        self._prepare_conic(self._w_lin, self._p_lin, self._lam_lin[0])
+                        st, note, w, lam_g, lam_x = self._feedback_conic(dp)
+                        note = (f" through CasADi's HPIPM interface{note}; the direct HPIPM QP: status "
+                                f"{first['return_status']} after {first['iter_count']} iterations")
+                else:
+                    st, note, w, lam_g, lam_x = self._feedback_conic(dp)
                 t3 = time.perf_counter()
-                qr = self._qp.res                    # x cost lam_a lam_x
-                dw = qr[0]
-                w = self._w_lin + dw
                 fg = self._fg
                 fg.arg[0][:], fg.arg[1][:] = w, pval
                 fg()
@@ -667,10 +774,9 @@ class RtiBackend(SqpBackend):
         f, defect = float(fg.res[0][0]), float(fg.res[1][0])
         iters = int(st.get("iter_count", -1))
         message = f"RTI: HPIPM status {st.get('return_status')} after {iters} iterations{note}; NLP infeasibility {defect:.2g}"
-        lam_g, lam_x = qr[2].copy(), qr[3].copy()
         if not st.get("success", False):
             status = hpipm_status(st.get("return_status"))
-        elif self._free.size and np.max(np.abs(dw[self._free])) >= 0.5 * self.compiled.inf:
+        elif st.get("stand_in", False) or not np.all(np.isfinite(w)):
             status, message = "numerical_error", message + "; the step reached HPIPM's stand-in for an infinite bound"
         else:
             status = "rti"
@@ -689,11 +795,51 @@ class RtiBackend(SqpBackend):
         self._converge_next = not ok
         t4 = time.perf_counter()
         hp = float(st.get("t_wall_solver", 0.0))
-        timings.update({"feedback: QP set-up (Python)": t2 - t1, "feedback: QP (HPIPM)": hp,
-                        "feedback: QP call overhead (CasADi interface)": t3 - t2 - hp,
-                        "feedback: plan check and result": t4 - t3})
+        timings.update({"feedback: QP set-up (Python)": st["setup_s"], "feedback: QP (HPIPM)": hp})
+        if "interface_s" in st:
+            timings["feedback: QP call overhead (CasADi interface)"] = st["interface_s"]
+        timings["feedback: plan check and result"] = t4 - t3
         self.timings = timings
         return self._result(sol, x, t1 - t0, t4 - t1, success=ok)      # t1 - t0: preparation (when here) and set-up
+
+    def _feedback_direct(self, dp: np.ndarray):
+        """The direct feedback QP: the embedding added to the prepared stage-wise QP's arrays in
+        place, HPIPM hot-started from the prepared point (:meth:`StagewiseSQP.solve_qp`), the
+        plan (w, λ_g, λ_x) from its solution.  Returns (statistics, note, w, λ_g, λ_x)."""
+        t0 = time.perf_counter()
+        sw = self.compiled.stagewise
+        for arr, S, base in self._emb:
+            np.add(base, S @ dp, out=arr)
+        sw.hot_start(sw.fun.res[2])
+        t1 = time.perf_counter()
+        code, n = sw.solve_qp()
+        t2 = time.perf_counter()
+        w, (lam_g, lam_x) = self._w_lin.copy(), (m.copy() for m in self._lam_lin)
+        lam_x[sw._free] = 0.0
+        if code == 0:
+            sw.read_step(w, lam_g, lam_x)
+        st = {"return_status": code, "iter_count": n, "success": code == 0, "t_wall_solver": t2 - t1,
+              "setup_s": t1 - t0}
+        return st, " (direct, hot-started)", w, lam_g, lam_x
+
+    def _feedback_conic(self, dp: np.ndarray):
+        """The feedback QP through CasADi's HPIPM interface on the prepared linearisation (the
+        embedding through ∂g/∂p and ∂(∇_w L)/∂p).  Returns (statistics, note, w, λ_g, λ_x)."""
+        t0 = time.perf_counter()
+        corr = self._Jp @ dp
+        qa = self._qp.arg
+        np.subtract(self._lba0, corr, out=qa[3])
+        np.subtract(self._uba0, corr, out=qa[4])
+        np.add(self._lin.res[1], self._Hwp @ dp, out=qa[1])
+        t1 = time.perf_counter()
+        st, note = self._solve_qp()
+        t2 = time.perf_counter()
+        qr = self._qp.res                    # x cost lam_a lam_x
+        dw = qr[0]
+        st["stand_in"] = bool(self._free.size and np.max(np.abs(dw[self._free])) >= 0.5 * self.compiled.inf)
+        st["setup_s"] = t1 - t0
+        st["interface_s"] = t2 - t1 - float(st.get("t_wall_solver", 0.0))
+        return st, note, self._w_lin + dw, qr[2].copy(), qr[3].copy()
 
     def _qp_stats(self) -> dict:
         """The QP's statistics, its wall time per call (CasADi accumulates it over buffer calls)."""
