@@ -14,6 +14,7 @@ from thrust_nmpc.model.local_controller import u_loc
 from thrust_nmpc.nmpc import Controller, NMPCProblem, NMPCSolver, StateConstraints
 from thrust_nmpc.nmpc.backends.casadi import FastCall
 from thrust_nmpc.nmpc.backends.casadi_sqp import RtiBackend, kkt_violation, qp_options
+from thrust_nmpc.nmpc.defaults import HPIPM, HPIPM_HOT_ITER_MAX
 from thrust_nmpc.nmpc.prediction import TRANSLATIONAL_STATES, PredictionModel
 from thrust_nmpc.nmpc.result import RTI, STATUSES, SUCCESS, hpipm_status, succeeded
 from thrust_nmpc.simulation import RunOptions, Scenario, run_closed_loop
@@ -78,32 +79,106 @@ def test_rti_preparation_and_feedback(scen):
     assert set(a.backend.timings) >= {"feedback: QP (HPIPM)", "feedback: QP set-up (Python)"}
 
 
-def test_rti_failed_qp_is_a_failure(scen):
-    """A QP that HPIPM does not solve fails the RTI step (HPIPM's status normalised), the
-    controller's failure policy acts, and the next step is a converged solve."""
+def _bad_conic(backend):
+    """CasADi's HPIPM interface on the RTI's linearisation, limited to one interior-point iteration."""
     import casadi as ca
-    sc = scen["3"]
-    ctrl = Controller(sc.design, sc.settings.replace(solver="casadi_sqp_rti", restarts=0, on_failure="shift"))
-    u0 = ctrl.make_step(sc.x0)
-    backend = ctrl.solver.backend
-    assert isinstance(backend, RtiBackend) and ctrl.last.status == "optimal"
-    nlp = backend.compiled.nlp
-    good = backend._qp
     lin = backend._lin.f                                  # the linearisation: H and J are its outputs 0, 2
     bad = FastCall(ca.conic("bad", "hpipm", {"h": lin.sparsity_out(0), "a": lin.sparsity_out(2)},
-                            qp_options(nlp, {**backend.compiled.hpipm_opts, "iter_max": 1})))
-    bad.bind_arg(2, good.arg[2])
-    backend._qp = bad
+                            qp_options(backend.compiled.nlp, {**backend.compiled.hpipm_opts, "iter_max": 1})))
+    bad.bind_arg(2, backend._qp.arg[2])
+    return bad
+
+
+@pytest.mark.parametrize("direct", [True, False])
+def test_rti_failed_qp_is_a_failure(scen, direct):
+    """A QP that HPIPM does not solve fails the RTI step (HPIPM's status normalised), the
+    controller's failure policy acts, and the next step is a converged solve.  Direct path: its QP
+    limited to no interior-point iteration, then CasADi's interface (the fallback) to one."""
+    sc = scen["3"]
+    ctrl = Controller(sc.design, sc.settings.replace(solver="casadi_sqp_rti", restarts=0, on_failure="shift",
+                                                     solver_options={"direct": direct}))
+    u0 = ctrl.make_step(sc.x0)
+    backend = ctrl.solver.backend
+    assert isinstance(backend, RtiBackend) and ctrl.last.status == "optimal" and backend.direct is direct
+    good, sw = backend._qp, backend.compiled.stagewise
+    backend._qp = _bad_conic(backend)
+    if direct:
+        sw.hot_iter_max = sw.cold_iter_max = 0
     u1 = ctrl.make_step(sc.x0)
     assert ctrl.last.status == "max_iterations" and not ctrl.last.success
     assert ctrl.last.action == "shift (solve failed)"
+    assert ("the direct HPIPM QP: status 1" in ctrl.last.message) is direct
     np.testing.assert_allclose(u1, ctrl.vehicle.saturate(backend._U[1]), atol=0)
     backend._qp = good
+    if direct:
+        sw.hot_iter_max, sw.cold_iter_max = HPIPM_HOT_ITER_MAX, HPIPM["iter_max"]
     ctrl.make_step(sc.x0)
     assert ctrl.last.status == "optimal" and ctrl.last.iterations > 1   # converged after a failure
     ctrl.make_step(sc.x0)
-    assert ctrl.last.status == "rti"
+    assert ctrl.last.status == "rti" and ("(direct, hot-started)" in ctrl.last.message) is direct
     assert not np.allclose(u0, u1)
+
+
+def test_rti_direct_failure_goes_to_casadi_interface(scen):
+    """A direct QP that HPIPM does not solve is solved through CasADi's interface on the same
+    linearisation; that QP solved, the step is an RTI step, and its message says both."""
+    sc = scen["3"]
+    s = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp_rti", mode="persistent")
+    first = s.solve(sc.x0)
+    ref = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp_rti", {"direct": False}, mode="persistent")
+    ref.solve(sc.x0)
+    sw = s.backend.compiled.stagewise
+    sw.hot_iter_max = sw.cold_iter_max = 0
+    x = s.problem.model.step(sc.x0, first.u[0], sc.psi) + 1e-3
+    r, rr = s.solve(x), ref.solve(x)
+    assert r.success and r.status == "rti"
+    assert "through CasADi's HPIPM interface" in r.message and "the direct HPIPM QP: status 1" in r.message
+    np.testing.assert_allclose(r.u, rr.u, atol=1e-12)
+
+
+@pytest.mark.parametrize("key", ["1", "3"])
+def test_rti_direct_qp_is_the_casadi_qp(scen, key):
+    """On one prepared linearisation, the direct feedback QP (StagewiseSQP's stage-wise QP, its
+    persistent HPIPM workspace hot-started, the embedding added in place) gives the plan and the
+    multipliers of CasADi's HPIPM interface on the same QP (the embedding through ∂g/∂p and
+    ∂(∇_w L)/∂p); both the measurement and the yaw moved from the prepared ones."""
+    sc = scen[key]
+    s = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp_rti", {"hpipm.res_g_max": 1e-12, "hpipm.res_b_max": 1e-12,
+                                                              "hpipm.res_d_max": 1e-12, "hpipm.res_m_max": 1e-12},
+                   mode="persistent")
+    be = s.backend
+    assert be.direct
+    first = s.solve(sc.x0, sc.psi)
+    assert first.success and be.prepare(sc.psi) > 0
+    x = s.problem.model.step(sc.x0, first.u[0], sc.psi) + np.r_[2e-3, -1e-3, 1e-3, 5e-3, 0.0, -5e-3]
+    dp = be._parameters(x, sc.psi + 0.02) - be._p_lin
+    assert np.abs(dp).max() > 1e-3
+    st, _, w, lam_g, lam_x = be._feedback_direct(dp)
+    assert st["success"] and st["iter_count"] >= 1
+    be._prepare_conic(be._w_lin, be._p_lin, be._lam_lin[0])
+    stc, _, wc, lam_gc, lam_xc = be._feedback_conic(dp)
+    assert stc["success"] and not stc["stand_in"]
+    assert np.abs(w - be._w_lin).max() > 1e-4                        # a real step
+    np.testing.assert_allclose(w, wc, atol=1e-8)
+    np.testing.assert_allclose(lam_g, lam_gc, atol=1e-8)
+    np.testing.assert_allclose(lam_x, lam_xc, atol=1e-8)
+
+
+@pytest.mark.parametrize("options,direct", [({}, True), ({"hessian": "gauss-newton"}, True),
+                                            ({"direct": False}, False), ({"hessian": "convexified"}, False)])
+def test_rti_direct_path_and_its_fallback(scen, options, direct):
+    """The direct feedback QP exists where the direct SQP does; otherwise (direct=False, the
+    convexified Hessian) CasADi's HPIPM interface solves every feedback QP; the RTI steps are the
+    same either way."""
+    sc = scen["3"]
+    s = NMPCSolver(NMPCProblem(sc.design), "casadi_sqp_rti", options, mode="persistent")
+    assert s.backend.direct is direct
+    assert (s.backend.compiled.stagewise is not None) is direct
+    first = s.solve(sc.x0)
+    r = s.solve(s.problem.model.step(sc.x0, first.u[0], sc.psi))
+    assert r.status == "rti" and ("(direct, hot-started)" in r.message) is direct
+    keys = set(s.backend.timings)
+    assert ("feedback: QP call overhead (CasADi interface)" in keys) is not direct
 
 
 @pytest.mark.parametrize("options,status,words", [

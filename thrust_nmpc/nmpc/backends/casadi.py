@@ -40,6 +40,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import signal
+import _signal as _csignal
 import threading
 import time
 from collections import OrderedDict, namedtuple
@@ -74,13 +75,28 @@ def _casadi():
     return ca
 
 
+class _Interrupt:
+    """The flag of one :func:`_interruptible` block."""
+    __slots__ = ("hit",)
+
+    def __init__(self):
+        self.hit = False
+
+
+# signal's own functions without the module's enum conversions (~7 µs a call, a real-time step
+# makes three); the same semantics (CPython's C module behind ``signal``)
+_getsignal = getattr(_csignal, "getsignal", signal.getsignal)
+_setsignal = getattr(_csignal, "signal", signal.signal)
+_SIGINT = int(signal.SIGINT)
+
+
 @contextlib.contextmanager
 def _interruptible():
     """Run a CasADi solve so that Ctrl-C is not lost (module doc): yields a flag object whose
     ``hit`` is True when SIGINT arrived; the caller raises KeyboardInterrupt after the solve.  Only
     in the main thread and only over a Python-level SIGINT handler (otherwise nothing changes)."""
-    flag = type("Interrupt", (), {"hit": False})()
-    prev = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    flag = _Interrupt()
+    prev = _getsignal(_SIGINT) if threading.current_thread() is threading.main_thread() else None
     if not callable(prev):
         yield flag
         return
@@ -89,11 +105,11 @@ def _interruptible():
         flag.hit = True
         prev(signum, frame)
 
-    signal.signal(signal.SIGINT, handler)
+    _setsignal(_SIGINT, handler)
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, prev)
+        _setsignal(_SIGINT, prev)
 
 
 def _raise_if_interrupted(flag) -> None:
