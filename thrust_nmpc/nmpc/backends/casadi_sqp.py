@@ -75,6 +75,17 @@ split in two phases (Diehl's RTI scheme):
   enters linearly; first order in ψ), HPIPM solves it, and the full step is the new plan.  When
   ``prepare`` was not called, ``solve`` prepares first (its time is then ``prepare_s``).
 
+The feedback QP is the direct SQP's (:class:`StagewiseSQP`, whenever it exists): the preparation
+evaluates its stage-wise QP-data function at the shifted plan and the predicted measurement (the
+blocks go straight into HPIPM's arrays) and the sensitivities of the QP fields that the parameters
+move (:meth:`StagewiseSQP.embedding`: b, the rows' bounds, the gradient); the feedback adds the
+embedding to those arrays in place and solves the QP on the persistent workspace, hot-started from
+the shifted multipliers (one interior-point iteration on Scenarios 1 and 3).  Without the direct
+SQP (``direct=False``, the ``"convexified"`` Hessian, a model that is not stage-wise), and for a
+step whose direct QP HPIPM does not solve, the same linearisation goes to CasADi's
+``conic("hpipm")`` (with the exact Hessian: once more with the convexified one when that fails);
+the message says which.
+
 The first step (and the first after ``reset``, a failed step, or with a ``guess``) is a converged
 SQP solve.  An RTI step is not converged: it reports the status ``"rti"``, which counts as a
 success only for this backend (:func:`..result.succeeded` with ``realtime=True``), and only when
