@@ -44,6 +44,24 @@ def no_figures(monkeypatch):
         monkeypatch.setattr(figures, name, lambda *a, **k: None)
 
 
+@pytest.fixture(autouse=True)
+def sigint_is_not_ignored():
+    """A suite started in the background of a non-interactive shell (``make test &``, ``nohup``)
+    inherits SIGINT ignored, so Python installs no KeyboardInterrupt handler: the Ctrl-C tests
+    restore Python's own handler for their duration (and their subprocesses reset it, below)."""
+    prev = signal.getsignal(signal.SIGINT)
+    if prev == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    if prev == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, prev)
+
+
+def _sigint_default() -> None:
+    """preexec_fn of a subprocess that must see Ctrl-C: SIGINT back to its default disposition."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def scenario_file(tmp_path, name, text):
     p = tmp_path / name
     p.write_text(text)
@@ -183,7 +201,7 @@ def test_3_sigint_to_the_command(tmp_path):
     rebuild mode, several seconds: the interrupt lands inside Scenario 1 even when this process
     reads the progress late on a loaded machine)."""
     exe = [sys.executable, "-m", "thrust_nmpc.cli", "run", "4", "1", "3", "--out", str(tmp_path), "--steps", "300"]
-    p = subprocess.Popen(exe, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(exe, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
     seen = []
     for line in p.stderr:
         seen.append(line)
