@@ -104,7 +104,7 @@ def report(res: dict, seed: int, seconds: float) -> str:
              "(PyNumero + cyipopt), every state a cold first step with up to 2 restarts from perturbed starts; "
              "failed NMPC-t solves classified by `classify_feasibility`.", "",
              f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
-             f"{', '.join(f'{v:.1f}' for v in os.getloadavg())} at the end (a shared machine: timings are contended). "
+             f"{', '.join(f'{v:.1f}' for v in os.getloadavg())} at the end (timings are wall times: above ≈ 2 on these 2 cores they are contended). "
              f"Total {seconds:.0f} s.", "",
              "| scheme | design, N | states | solved | (after restarts) | failed solve, classified feasible / infeasible / unknown "
              "| unhandled errors | median / worst solve [ms] | worst at (x, ψ) |",
