@@ -254,6 +254,36 @@ def test_3_sigint_inside_a_casadi_solve_is_not_lost(capfd, solver):
     assert "Traceback" not in "".join(capfd.readouterr())
 
 
+LOST_IN_DEL = """
+import signal
+from thrust_nmpc.simulation import interrupts
+
+class LosesCtrlC:
+    def __del__(self):
+        interrupts._handler(signal.SIGINT, None)      # what SIGINT does when it lands here
+
+with interrupts.watching():
+    obj = LosesCtrlC()
+    del obj
+    print("recorded" if interrupts.requested() else "lost")
+    try:
+        interrupts.check()
+    except KeyboardInterrupt:
+        print("raised at the safe point")
+"""
+
+
+def test_3_a_ctrl_c_lost_in_a_del_is_raised_later_without_a_traceback():
+    """Python cannot raise from ``__del__`` and prints "Exception ignored in ..." with a traceback;
+    under the CLI's interrupt watch the lost Ctrl-C prints nothing and is raised at the next safe
+    point (``check``).  In a subprocess: pytest's own unraisable hook is not there."""
+    r = subprocess.run([sys.executable, "-c", LOST_IN_DEL], capture_output=True, text=True, timeout=60,
+                       preexec_fn=_sigint_default)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("\n")[:2] == ["recorded", "raised at the safe point"]
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
+
+
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")   # the drop this test is about
 def test_3_sigint_in_rebuild_mode_is_not_lost(capfd):
     """Rebuild mode builds a Pyomo model every step: a SIGINT that lands in one of its weakref

@@ -6,7 +6,8 @@ it: a weakref callback or ``__del__`` (Pyomo's model building runs many; the int
 it (:mod:`thrust_nmpc.nmpc.backends.casadi`).  While a command runs, :func:`watching` installs a
 SIGINT handler that raises KeyboardInterrupt as Python's does *and* records the request; long loops
 call :func:`check` at safe points (every closed-loop step), which raises KeyboardInterrupt when a
-request was recorded but its exception was lost.  Whoever handles a KeyboardInterrupt calls
+request was recorded but its exception was lost (and keeps Python from printing the lost one's
+traceback: the request is handled at the next safe point).  Whoever handles a KeyboardInterrupt calls
 :func:`clear` (the closed loop does, when it turns it into
 :class:`~thrust_nmpc.errors.RunInterrupted`), so that one Ctrl-C raises once.
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 
 _pending = False
@@ -38,11 +40,25 @@ def watching():
         yield
         return
     prev = signal.signal(signal.SIGINT, _handler)
+    prev_hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable(prev_hook)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, prev)
+        sys.unraisablehook = prev_hook
         clear()
+
+
+def _unraisable(prev_hook):
+    """An unraisable-exception hook that keeps quiet about a recorded Ctrl-C lost in a ``__del__``
+    or weakref callback (Python would print "Exception ignored in ..." with its traceback):
+    :func:`check` raises it at the next safe point.  Everything else goes to ``prev_hook``."""
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and _pending:
+            return
+        prev_hook(unraisable)
+    return hook
 
 
 def requested() -> bool:
