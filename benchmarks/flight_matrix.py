@@ -50,7 +50,7 @@ import pandas as pd
 from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.reports.markdown import markdown
 from thrust_nmpc.simulation import RunOptions, run_closed_loop
-from thrust_nmpc.simulation.plant import PlantSettings
+from thrust_nmpc.simulation.plant import PlantSettings, plant_of_kind
 from thrust_nmpc.simulation.metrics import convergence_time, input_violation, realtime_report, residual_amplitude
 
 CONTROLLERS = ["experiment-nmpc-t", "experiment-u-nmpc", "experiment-nmpc-t-paper", "experiment-u-nmpc-paper"]
@@ -106,9 +106,8 @@ def _plant(sc, changes: dict, noisy: bool, kind: str) -> PlantSettings:
     """The plant of one run: the experiment file's, changed (simulated), or rotorpy's vehicle under
     the file's delay and, when noisy, its noise and seed."""
     if kind == "rotorpy":
-        base = sc.plant
-        return PlantSettings(kind="rotorpy", delay_steps=base.delay_steps, yaw0=base.yaw0, seed=base.seed,
-                             noise_std=base.noise_std if noisy else (0.0, 0.0, 0.0), **changes)
+        plant = replace(plant_of_kind(sc.plant, "rotorpy"), **changes)
+        return plant if noisy else replace(plant, noise_std=(0.0, 0.0, 0.0))
     plant = replace(sc.plant, **changes)
     if not noisy:
         plant = replace(plant, yaw_model="constant", yaw_rate_std=0.0, noise_std=(0.0, 0.0, 0.0))
