@@ -90,7 +90,7 @@ def test_subpackages_show_the_architecture():
     subs = {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
     assert {"model", "certificates", "nmpc", "simulation", "io", "reports", "cli", "analysis"} <= subs
     flat = sorted(p.name for p in PKG.glob("*.py"))
-    assert flat == ["__init__.py", "__main__.py", "_lazy.py", "errors.py", "linalg.py", "scenarios.py"]
+    assert flat == ["__init__.py", "__main__.py", "_lazy.py", "checks.py", "errors.py", "linalg.py", "scenarios.py"]
     import thrust_nmpc
     for name in thrust_nmpc.__all__:
         assert getattr(thrust_nmpc, name) is not None

@@ -5,23 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from .checks import vector
 from .errors import ParameterError
 
 N_STATES = 6
-N_INPUTS = 3
 
 
 def as_finite_array(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    """Return ``value`` as a float array, checking that it is finite and (optionally) of ``shape``."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name}={value!r} is not numeric: {exc}") from None
-    if shape is not None and arr.shape != shape:
-        raise ParameterError(f"{name} has shape {arr.shape}, expected {shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name}={arr.tolist()} has non-finite entries (nan or inf)")
-    return arr
+    """Return ``value`` as a real, finite float array (optionally of ``shape``):
+    :func:`thrust_nmpc.checks.vector` (booleans, complex numbers and strings are refused)."""
+    return vector(name, value, shape)
 
 
 def matrix(name: str, value, n: int) -> np.ndarray:
