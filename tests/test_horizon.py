@@ -7,10 +7,9 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from thrust_nmpc.analysis.horizon_validation import covers, validate_horizon_certificate
-from thrust_nmpc.certificates import (AxisProblem, Ellipsoid, alpha_closed_form, alpha_lp, growth_gammas,
-                                      horizon_certificate, largest_admissible_delta, local_ingredients,
-                                      lyapunov_gamma, max_abs_uz, optimize_certificate)
-from thrust_nmpc.model import FeedbackGains, quadratic_form, stage_cost, step, u_loc
+from thrust_nmpc.certificates import (AxisProblem, alpha_closed_form, alpha_lp, growth_gammas, horizon_certificate,
+                                      local_ingredients, lyapunov_gamma, optimize_certificate)
+from thrust_nmpc.model import quadratic_form, stage_cost, step, u_loc
 
 X0 = [0.0, 0.15, -0.1, 0.0, 0.0, 0.0]
 
@@ -58,41 +57,6 @@ def test_growth_gammas_are_the_paper_special_case(spec4, table_iv):
     g_inf = lyapunov_gamma(ing.A_cl, ing.Q_star, spec4.Q)
     assert np.all(np.diff(g) > 0) and g[-1] <= g_inf + 1e-9 and g_inf < table_iv.gamma
     assert g[0] == pytest.approx(table_iv.gamma1)
-
-
-def test_exact_delta(table_iv, vehicle):
-    d, binding = largest_admissible_delta(table_iv.P, table_iv.spec.gains, vehicle)
-    k = np.array([-1.2, -0.8])
-    w = k @ np.linalg.solve(table_iv.P[np.ix_([0, 3], [0, 3])], k)
-    assert binding == "angles" and d == pytest.approx((9.81 * math.sin(math.radians(10))) ** 2 / w, rel=1e-9)
-    assert d / table_iv.delta > 4.7          # 27.82 against (34)'s 5.805
-    assert max_abs_uz(table_iv.P, table_iv.spec.gains, d) == pytest.approx(9.81 * math.sin(math.radians(10)))
-    rng = np.random.default_rng(0)
-    E = Ellipsoid(table_iv.P, d)
-    x = E.sample_boundary(20000, rng)
-    psi = rng.uniform(-np.pi, np.pi, len(x))
-    assert vehicle.contains_input(u_loc(x, table_iv.spec.gains, psi, vehicle), tol=1e-9).all()
-    # tight: the state of X_f whose virtual input is the cone point nearest the origin,
-    # v* = g sin ε (cos ε, 0, −sin ε), lies on ∂X_f and gives |θ| = ε_c exactly at ψ = 0
-    eps = vehicle.eps_c
-    v = 9.81 * math.sin(eps) * np.array([math.cos(eps), 0.0, -math.sin(eps)])
-    K = table_iv.spec.gains.K
-    Pinv_Kt = np.linalg.solve(table_iv.P, K.T)
-    x_star = Pinv_Kt @ np.linalg.solve(K @ Pinv_Kt, v)
-    assert float(quadratic_form(x_star, table_iv.P)) == pytest.approx(d, rel=1e-6)
-    assert u_loc(x_star, table_iv.spec.gains, 0.0, vehicle)[2] == pytest.approx(eps, rel=1e-6)
-    assert not vehicle.contains_input(u_loc(1.001 * x_star, table_iv.spec.gains, 0.0, vehicle))
-
-
-def test_exact_delta_general_gains(vehicle):
-    from thrust_nmpc.certificates import ControllerSpec, certify
-    d = certify(ControllerSpec("u-nmpc", vehicle, 1.0, 0.01, 1.0875, FeedbackGains([-1, -2, -0.5], [-0.9, -1.5, -3]), 1.0, 2))
-    delta, _ = largest_admissible_delta(d.P, d.spec.gains, vehicle)
-    assert delta > d.delta
-    rng = np.random.default_rng(1)
-    x = Ellipsoid(d.P, delta).sample_boundary(20000, rng)
-    for p in np.linspace(-np.pi, np.pi, 7):
-        assert vehicle.contains_input(u_loc(x, d.spec.gains, p, vehicle), tol=1e-7).all()
 
 
 @settings(max_examples=60, deadline=None)

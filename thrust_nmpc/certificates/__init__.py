@@ -15,14 +15,14 @@ from .flight_audit import audit_flight_design
 from .horizon import (BOUNDS, DELTA_RULES, HorizonCertificate, LocalIngredients, alpha_closed_form, alpha_lp,
                       growth_gammas, horizon_certificate, local_ingredients, lyapunov_gamma, smallest_horizon)
 from .optimize import AxisProblem, OptimizationResult, optimize_certificate
-from .terminal_set import largest_admissible_delta, max_abs_uz
+from .terminal_set import AdmissibleLevel, admissible_level, gridded_admissible_delta, max_abs_uz
 from .tuning import GridResult, certificate_closed_form, gamma2_mesh, grid_search
 
 __all__ = [
     "SCHEMES", "ControllerSpec", "Design", "certify", "design", "procedure_1", "procedure_2",
     "saturation_margins", "check_saturation_limits", "largest_equal_saturation", "gamma_matrix",
     "lyapunov_P", "terminal_radius_sq", "contraction_rate", "q_star", "horizon_bound", "horizon_bound_array",
-    "Ellipsoid", "largest_admissible_delta", "max_abs_uz",
+    "Ellipsoid", "AdmissibleLevel", "admissible_level", "gridded_admissible_delta", "max_abs_uz",
     "FlightSpec", "FlightDesign", "certify_flight", "certify_spec", "flight_verdict", "audit_flight_design",
     "AuditReport", "CheckResult", "audit_design", "audit_margins",
     "BOUNDS", "DELTA_RULES", "HorizonCertificate", "LocalIngredients", "horizon_certificate",

@@ -27,9 +27,11 @@ the LP uses a bound lies in X_f; and V_N(x⁺) <= V_N(x) keeps the set invariant
 c_ℓ = c of (43).  The paper's Theorem 2 claims the larger set {V_N <= cγ} through the argument of
 its reference [16], which is not re-derived here.
 
-δ is (34) (``delta_rule="eq34"``) or the largest admissible δ of
-:func:`~thrust_nmpc.certificates.terminal_set.largest_admissible_delta` (``"exact"``); with the
-latter, Γ (31) and Q* (40) use U_z = max_{X_f} |u_z| in place of Proposition 1's U_z.
+δ is (34) (``delta_rule="eq34"``) or the largest admissible δ (``"exact"``): the proved lower
+bound of :func:`~thrust_nmpc.certificates.terminal_set.admissible_level` (trust-region duals
+evaluated in exact rational arithmetic; within 1e-15 of the true level), so no certificate here
+rests on a grid; with it, Γ (31) and Q* (40) use U_z = max_{X_f} |u_z| (rounded up) in place of
+Proposition 1's U_z.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import scipy.optimize
 from ..errors import CertificateError, ParameterError
 from ..linalg import eig_max
 from .design import ControllerSpec, certify, gamma_matrix, horizon_bound, lyapunov_P, q_star
-from .terminal_set import largest_admissible_delta, max_abs_uz
+from .terminal_set import AdmissibleLevel, admissible_level, max_abs_uz
 
 BOUNDS = ("paper", "lyapunov", "growth")
 DELTA_RULES = ("exact", "eq34")
@@ -133,7 +135,8 @@ def smallest_horizon(gammas_of_N, N_max: int = 5000) -> int | None:
 
 @dataclass(frozen=True, eq=False)
 class LocalIngredients:
-    """X_f, Γ and Q* of a spec under a δ rule (the inputs of every horizon bound)."""
+    """X_f, Γ and Q* of a spec under a δ rule (the inputs of every horizon bound); ``level`` the
+    proved admissible level with its gridded estimate (``delta_rule="exact"``; None for eq34)."""
 
     P: np.ndarray
     delta: float
@@ -143,14 +146,19 @@ class LocalIngredients:
     Q_star: np.ndarray
     A_cl: np.ndarray
     sublevel: float     # c_ℓ = δ / λmax(Q^-1/2 P Q^-1/2): the covered set is {V_N <= c_ℓ}
+    level: AdmissibleLevel | None = None
 
 
-def local_ingredients(spec: ControllerSpec, delta_rule: str = "exact") -> LocalIngredients:
+def local_ingredients(spec: ControllerSpec, delta_rule: str = "exact", grid: bool = False) -> LocalIngredients:
+    """The ingredients of the horizon bounds; ``grid`` also computes the gridded estimate of the
+    exact level (for reports: :func:`~.terminal_set.admissible_level`)."""
     d = certify(spec)
+    level = None
     if delta_rule == "eq34":
         delta, Uz, Gamma, Qs = d.delta, float(spec.U[2]), d.Gamma, d.Q_star
     elif delta_rule == "exact":
-        delta, _ = largest_admissible_delta(d.P, spec.gains, spec.vehicle)
+        level = admissible_level(d.P, spec.gains, spec.vehicle, grid=grid)
+        delta = level.delta
         Uz = max_abs_uz(d.P, spec.gains, delta)
         if not Uz < spec.vehicle.g:
             raise CertificateError(f"max |u_z| on X_f = {Uz:g} is not < g; Γ (31) undefined")
@@ -160,7 +168,7 @@ def local_ingredients(spec: ControllerSpec, delta_rule: str = "exact") -> LocalI
         raise ParameterError(f"delta_rule={delta_rule!r} is not one of {DELTA_RULES}")
     Li = _whiten(spec.Q)
     sublevel = delta / eig_max(Li @ d.P @ Li.T)
-    return LocalIngredients(d.P, float(delta), delta_rule, Uz, Gamma, Qs, d.A_cl, float(sublevel))
+    return LocalIngredients(d.P, float(delta), delta_rule, Uz, Gamma, Qs, d.A_cl, float(sublevel), level)
 
 
 @dataclass(frozen=True, eq=False)
