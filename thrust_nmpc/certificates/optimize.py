@@ -7,17 +7,26 @@ The search uses smooth reparametrisations that keep every iterate admissible:
     k1 = −exp(a),   k2 = −2/Δt + ((Δt/2)k1 + 2/Δt)·σ(b)   ⇒ (26),
     m3 = l,         m2 = l² + exp(2e)                     ⇒ (56),
 
-and Nelder-Mead from the best grid points.  Objectives (``bound``):
+and Nelder-Mead from the best grid points.  Objectives (``bound``), without a horizon:
 
 * ``paper``    minimise N0 (20) with γ of (43);
 * ``lyapunov`` minimise N0 with γ_∞ (see :mod:`.horizon`), then maximise the covered
   sublevel c_ℓ over M;
 * ``growth``   find the smallest N with max_{k1,k2} α_N > 0 (finite-horizon growth bounds), then
-  maximise c_ℓ over (k1, k2, M) subject to α_N >= ``alpha_min``.
+  maximise c_ℓ at that N.
+
+With a horizon N (``horizon=N``, every bound): the certificate of N with the **largest certified
+level** — max c_ℓ (c of (43) for ``paper``) over (k1, k2, M) subject to α_N >= ``alpha_min``
+(:func:`largest_level`).  This is the right objective for covering given states: the gains, M and
+X_f are proof devices of u-NMPC (it has no terminal ingredients), so V_N does not depend on them,
+every certificate at N covers a sublevel set {V_N <= c} of the same function, and the one with the
+largest c covers every state that any of them covers.  The maximum is found by a local search from
+several starts: it is the best level found, not a proved global maximum over the tunings.
 
 The per-axis 2×2 forms of :mod:`.axis` make each evaluation a few microseconds (the growth bounds
 are :func:`.horizon.growth_gammas` on the 2×2 axis blocks); the final design is re-certified with
-the general 6×6 code of :mod:`.horizon` (they agree; tested).
+the general 6×6 code of :mod:`.horizon` (they agree; tested), where the exact X_f level is the
+proved one of :mod:`.terminal_set`.
 """
 
 from __future__ import annotations
@@ -134,10 +143,87 @@ def _spec_with(spec: ControllerSpec, k1, k2, m2, m3, q) -> ControllerSpec:
                         Q=q * np.eye(6), scheme="u-nmpc")
 
 
+def _nm(fun, z0, maxfev: int = 8000):
+    return scipy.optimize.minimize(fun, z0, method="Nelder-Mead",
+                                   options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": maxfev, "maxfev": maxfev})
+
+
+def _q_penalty(q_bounds):
+    qlo, qhi = q_bounds
+
+    def pen(q):
+        if qlo <= q <= qhi:
+            return 0.0
+        return 1e3 * (math.log(max(q, 1e-9) / qlo) ** 2 if q < qlo else math.log(q / qhi) ** 2)
+    return pen
+
+
+def alpha_and_level(ax: AxisProblem, bound: str, N: int, delta_rule: str = "exact"):
+    """(α_N, level) of the axis design (k1, k2, m2, m3, q) under ``bound`` at horizon N, as a
+    function: α_N by the closed form (:func:`.horizon.alpha_closed_form`) of the bound's γ_k, the
+    level c_ℓ (``growth``, ``lyapunov``: :meth:`AxisProblem.sublevel`) or c of (43) (``paper``)."""
+    import scipy.linalg
+
+    def f(k1, k2, m2, m3, q):
+        if bound == "paper":
+            cf = certificate_closed_form(k1, k2, m2, m3, q1=q, q2=q, lam_max_R=ax.lam_R, U=ax.U, g=ax.g, dt=ax.dt)
+            gam, lev = float(cf["gamma"]), float(cf["c"])
+            if not (math.isfinite(gam) and gam > 1 and math.isfinite(lev)):
+                return -math.inf, -math.inf
+            return alpha_closed_form(np.full(N, gam)), lev
+        if bound == "lyapunov":
+            S = scipy.linalg.solve_discrete_lyapunov(acl_block(k1, k2, ax.dt).T, ax.q_star(k1, k2, q, delta_rule))
+            g_inf = float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1] / q)
+            a = alpha_closed_form(np.full(N, g_inf))
+        else:
+            a = alpha_closed_form(ax.growth(k1, k2, q, N, delta_rule))
+        return a, ax.sublevel(k1, k2, m2, m3, q, delta_rule)
+    return f
+
+
+def largest_level(ax: AxisProblem, bound: str, N: int, *, delta_rule: str = "exact", alpha_min: float = 1e-4,
+                  optimize_q: bool = False, q_bounds=(1.0, 100.0), starts=(), nev=None):
+    """(k1, k2, m2, m3, q) maximising the certified level at horizon N subject to α_N >= alpha_min
+    (module doc), by Nelder-Mead on the admissible reparametrisation from ``starts`` (tuples
+    (k1, k2, m2, m3, q)) and from the best points of a coarse gain grid.  When no tuning reaches
+    α_N >= alpha_min, the tuning with the largest α_N found (its certificate then says NOT
+    CERTIFIED)."""
+    f = alpha_and_level(ax, bound, N, delta_rule)
+    pen = _q_penalty(q_bounds)
+    nev = nev if nev is not None else [0]
+
+    def obj(z):
+        nev[0] += 1
+        k1, k2, m2, m3, q = ax.decode(z, True, optimize_q)
+        a, lev = f(k1, k2, m2, m3, q)
+        if not math.isfinite(a):
+            return 1e12
+        return -math.log(max(lev, 1e-300)) + 1e4 * max(0.0, alpha_min - a) + pen(q)
+
+    coarse = [(k1, k2) for k1 in np.geomspace(0.05, 20, 20) for k2 in np.linspace(0.03, 0.97, 20)]
+    scored = []
+    for a_, b_ in coarse:
+        lo = -2 / ax.dt
+        k1 = -a_
+        k2 = lo + (ax.dt / 2 * k1 - lo) * b_
+        al, lev = f(k1, k2, 1.0, 0.0, ax.q0)
+        nev[0] += 1
+        scored.append((al >= alpha_min, lev if al >= alpha_min else al, k1, k2))
+    scored.sort(key=lambda r: (r[0], r[1]), reverse=True)
+    z0s = [ax.encode(k1, k2, m2, m3, q, True, optimize_q) for k1, k2, m2, m3, q in starts]
+    z0s += [ax.encode(k1, k2, 1.0, 0.0, ax.q0, True, optimize_q) for _, _, k1, k2 in scored[:3]]
+    scouts = sorted((_nm(obj, z0, 1500) for z0 in z0s), key=lambda r: r.fun)   # every start, briefly
+    polished = [_nm(obj, r.x) for r in scouts[:2]]                              # the two best, fully
+    best = min(polished + scouts[:1], key=lambda r: r.fun)
+    best = min((best, _nm(obj, best.x)), key=lambda r: r.fun)                  # and a restart there
+    return ax.decode(best.x, True, optimize_q)
+
+
 def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon: int | None = None,
                          delta_rule: str = "exact", optimize_q: bool = False, q_bounds=(1.0, 100.0),
                          alpha_min: float = 1e-4, N_max: int = 400, restarts: int = 6) -> OptimizationResult:
-    """Optimise the certificate ``bound`` for the u-NMPC of ``spec`` (module doc)."""
+    """Optimise the certificate ``bound`` for the u-NMPC of ``spec`` (module doc): without
+    ``horizon`` the smallest certified horizon, with it the largest certified level at that N."""
     if bound not in BOUNDS:
         raise ParameterError(f"bound={bound!r} is not one of {BOUNDS}")
     if delta_rule not in DELTA_RULES:
@@ -146,19 +232,16 @@ def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon
         raise ParameterError(f"horizon={horizon!r} must be an integer >= 2 (relaxed dynamic programming needs N >= 2)")
     ax = AxisProblem.from_spec(spec)
     nev = [0]
-    qlo, qhi = q_bounds
-
-    def q_pen(q):
-        return 0.0 if qlo <= q <= qhi else 1e3 * (math.log(max(q, 1e-9) / qlo) ** 2 if q < qlo else math.log(q / qhi) ** 2)
-
+    q_pen = _q_penalty(q_bounds)
     grid = grid_search(FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, q1=ax.q0, q2=ax.q0, lam_max_R=ax.lam_R, U=ax.U,
                        g=ax.g, dt=ax.dt)
     gb = grid.best(1)[0]
     starts = [(r["k1"], r["k2"], r["m2"], r["m3"]) for r in grid.best(restarts)]
+    rule = "eq34" if bound == "paper" else delta_rule
 
-    def nm(fun, z0):
-        return scipy.optimize.minimize(fun, z0, method="Nelder-Mead",
-                                       options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": 4000, "maxfev": 8000})
+    def finish(N, k1, k2, m2, m3, q):
+        s = _spec_with(spec, k1, k2, m2, m3, q).replace(N=int(N))
+        return OptimizationResult(horizon_certificate(s, bound, rule), gb, nev[0])
 
     if bound == "paper":
         def f(z):
@@ -167,13 +250,16 @@ def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon
             cf = certificate_closed_form(k1, k2, m2, m3, q1=q, q2=q, lam_max_R=ax.lam_R, U=ax.U, g=ax.g, dt=ax.dt)
             v = float(cf["N0"])
             return (v if math.isfinite(v) else 1e12) + q_pen(q)
-        best = min((nm(f, ax.encode(k1, k2, m2, m3, ax.q0, True, optimize_q)) for k1, k2, m2, m3 in starts),
+        best = min((_nm(f, ax.encode(k1, k2, m2, m3, ax.q0, True, optimize_q)) for k1, k2, m2, m3 in starts),
                    key=lambda r: r.fun)
         k1, k2, m2, m3, q = ax.decode(best.x, True, optimize_q)
-        N0 = float(certificate_closed_form(k1, k2, m2, m3, q1=q, q2=q, lam_max_R=ax.lam_R, U=ax.U, g=ax.g,
-                                           dt=ax.dt)["N0"])
-        s = _spec_with(spec, k1, k2, m2, m3, q).replace(N=int(math.floor(N0)) + 1 if horizon is None else int(horizon))
-        return OptimizationResult(horizon_certificate(s, "paper"), gb, nev[0])
+        if horizon is None:
+            N0 = float(certificate_closed_form(k1, k2, m2, m3, q1=q, q2=q, lam_max_R=ax.lam_R, U=ax.U, g=ax.g,
+                                               dt=ax.dt)["N0"])
+            return finish(int(math.floor(N0)) + 1, k1, k2, m2, m3, q)
+        t = largest_level(ax, bound, int(horizon), delta_rule=rule, alpha_min=alpha_min, optimize_q=optimize_q,
+                          q_bounds=q_bounds, starts=[(k1, k2, m2, m3, q)], nev=nev)
+        return finish(horizon, *t)
 
     if bound == "lyapunov":
         def f(z):
@@ -183,13 +269,15 @@ def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon
             S = scipy.linalg.solve_discrete_lyapunov(acl_block(k1, k2, ax.dt).T, ax.q_star(k1, k2, q, delta_rule))
             g_inf = np.linalg.eigvalsh(0.5 * (S + S.T))[-1] / q
             return float(horizon_bound_array(g_inf)) + q_pen(q)
-        best = min((nm(f, ax.encode(k1, k2, q=ax.q0, with_q=optimize_q)) for k1, k2, _, _ in starts),
+        best = min((_nm(f, ax.encode(k1, k2, q=ax.q0, with_q=optimize_q)) for k1, k2, _, _ in starts),
                    key=lambda r: r.fun)
         k1, k2, _, _, q = ax.decode(best.x, False, optimize_q)
-        N = int(math.floor(best.fun)) + 1 if horizon is None else int(horizon)
         m2, m3 = _best_M(ax, k1, k2, q, delta_rule, nev)
-        s = _spec_with(spec, k1, k2, m2, m3, q).replace(N=N)
-        return OptimizationResult(horizon_certificate(s, "lyapunov", delta_rule), gb, nev[0])
+        if horizon is None:
+            return finish(int(math.floor(best.fun)) + 1, k1, k2, m2, m3, q)
+        t = largest_level(ax, bound, int(horizon), delta_rule=rule, alpha_min=alpha_min, optimize_q=optimize_q,
+                          q_bounds=q_bounds, starts=[(k1, k2, m2, m3, q)], nev=nev)
+        return finish(horizon, *t)
 
     # growth: stage 1, the smallest horizon with a positive α over the gains
     def alpha_at(z, N):
@@ -208,7 +296,7 @@ def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon
         best = None
         for _, a, b in cands:
             z0 = np.r_[math.log(a), _logit(b)] if not optimize_q else np.r_[math.log(a), _logit(b), 0.0]
-            r = nm(lambda z: -alpha_at(z, N), z0)
+            r = _nm(lambda z: -alpha_at(z, N), z0)
             if best is None or r.fun < best.fun:
                 best = r
         if -best.fun > alpha_min or horizon is not None:
@@ -218,23 +306,13 @@ def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon
         raise ParameterError(f"no horizon N <= {N_max} certified by the growth bound")
     # stage 2: maximise the covered sublevel subject to α_N >= alpha_min
     k1s, k2s, _, _, qs = ax.decode(z_star, False, optimize_q)
-
-    def g2(z):
-        nev[0] += 1
-        k1, k2, m2, m3, q = ax.decode(z, True, optimize_q)
-        a = alpha_closed_form(ax.growth(k1, k2, q, N_star, delta_rule))
-        lev = ax.sublevel(k1, k2, m2, m3, q, delta_rule)
-        return -math.log(max(lev, 1e-300)) + 1e4 * max(0.0, alpha_min - a) + q_pen(q)
-
-    z0s = [ax.encode(k1s, k2s, 1.0, 0.0, qs, True, optimize_q)]
-    z0s += [ax.encode(k1s, k2s, m2, m3, qs, True, optimize_q) for m2, m3 in [(2.0, 0.5), (0.5, -0.2), (4.0, 1.0)]]
-    best = min((nm(g2, z0) for z0 in z0s), key=lambda r: r.fun)
-    k1, k2, m2, m3, q = ax.decode(best.x, True, optimize_q)
+    seeds = [(k1s, k2s, m2, m3, qs) for m2, m3 in [(1.0, 0.0), (2.0, 0.5), (0.5, -0.2), (4.0, 1.0)]]
+    k1, k2, m2, m3, q = largest_level(ax, "growth", N_star, delta_rule=delta_rule, alpha_min=alpha_min,
+                                      optimize_q=optimize_q, q_bounds=q_bounds, starts=seeds, nev=nev)
     if alpha_closed_form(ax.growth(k1, k2, q, N_star, delta_rule)) < alpha_min:
         k1, k2, q = k1s, k2s, qs
         m2, m3 = _best_M(ax, k1, k2, q, delta_rule, nev)
-    s = _spec_with(spec, k1, k2, m2, m3, q).replace(N=N_star)
-    return OptimizationResult(horizon_certificate(s, "growth", delta_rule), gb, nev[0])
+    return finish(N_star, k1, k2, m2, m3, q)
 
 
 def _best_M(ax: AxisProblem, k1, k2, q, delta_rule, nev) -> tuple[float, float]:

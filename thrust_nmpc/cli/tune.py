@@ -100,7 +100,94 @@ def _load(path):
     return load_spec(path)
 
 
+def _state_arg(text: str):
+    """One state of --cover: comma-separated numbers, e.g. 0,0.15,-0.1,0,0,0."""
+    import argparse
+
+    from ..checks import vector
+    from ..errors import ParameterError
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a state: give comma-separated numbers, "
+                                         "e.g. 0,0.15,-0.1,0,0,0") from None
+    try:
+        return vector("--cover state", values).tolist()
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _cover_progress(row) -> None:
+    import sys
+    lv = f"level {row.level.level:.4g}" if row.level.certified else "not certified"
+    print(f"  N = {row.N}: {lv}: {row.verdict} ({row.reason})", file=sys.stderr, flush=True)
+
+
+def _cover_text(res) -> list[str]:
+    """Lines describing a covering search (:class:`~thrust_nmpc.analysis.covering.CoverResult`)."""
+    lines = [f"{res.family}: " + (f"smallest covering horizon N = {res.N}" if res.N is not None else
+                                  f"NO covering horizon found ({res.reason})")]
+    for h in res.history:
+        lv = f"level c_N = {h.level.level:.6g}, alpha_N = {h.level.alpha:.3g}" if h.level.certified else \
+            f"not certified (alpha_N = {h.level.alpha:.3g})"
+        lines.append(f"  N = {h.N}: {lv}: {h.verdict.upper()}")
+        for i, e in enumerate(h.enclosures):
+            lines.append(f"    state {i}: {e.lower:.9g} <= V_N <= {e.upper:.9g}")
+        if h.enclosures:
+            lines.append(f"    (upper: cost of a feasible plan, a proof; lower: {h.enclosures[0].lower_method})")
+        if not h.enclosures:
+            lines.append(f"    {h.reason}")
+    cov = res.covering
+    if cov is not None:
+        c = cov.level.summary
+        if "k1" in c:
+            lines.append(f"  certificate at N = {res.N}: {c['bound']} bound, k1 = {c['k1']:.6g}, k2 = {c['k2']:.6g}, "
+                         f"M = {np.round(c['M'], 6).tolist()}, X_f level delta = {c['delta']:.6g} ({c['delta_rule']}"
+                         + (", proved" if c['delta_rule'] == "exact" else "") + f"), alpha_N = {c['alpha']:.4g}, "
+                         f"covers V_N <= {c['sublevel']:.6g}")
+        else:
+            lines.append(f"  certificate at N = {res.N}: alpha_N = {c['alpha']:.4g}, covers V_N <= {c['sublevel']:.4g}")
+    return lines
+
+
+def _cover(family, a):
+    from ..analysis.covering import covering_horizon
+    return covering_horizon(family, a.cover, a.psi, N_max=a.max_horizon, progress=_cover_progress)
+
+
+def cmd_optimize_cover(a) -> int:
+    from ..analysis.covering import certificate_family
+    from ..errors import ParameterError
+    if a.horizon is not None:
+        raise ParameterError("--cover searches the horizon and --horizon fixes it: give one of them")
+    if a.optimize_q:
+        raise ParameterError("--cover with --optimize-q: scaling Q changes the controller (its V_N), so the states "
+                             "would be covered for another controller; give one of them")
+    spec = _load(a.design)
+    t0 = time.perf_counter()
+    fam = certificate_family(spec, a.bound, optimize=True, delta_rule=DELTA_CHOICES[a.delta])
+    res = _cover(fam, a)
+    out = res.to_dict()
+    out["seconds"] = time.perf_counter() - t0
+    if a.validate and res.N is not None:
+        from ..analysis.horizon_validation import validate_horizon_certificate
+        out["validation"] = validate_horizon_certificate(res.covering.level.certificate, n_states=a.validate,
+                                                         seed=a.seed).to_dict()
+    if a.json:
+        print(json.dumps(out, indent=2, default=float))
+    else:
+        print("\n".join(_cover_text(res)))
+        if "validation" in out:
+            v = out["validation"]
+            print(f"  validation on {v['n_states']} states: worst relaxed-DP margin {v['worst_rdp_margin']:.3g}, "
+                  f"worst growth margin {v['worst_growth_margin']:.3g} -> " + ("passed" if v["passed"] else "FAILED"))
+    ok = res.N is not None and ("validation" not in out or out["validation"]["passed"])
+    return EXIT_OK if ok else EXIT_FAILED
+
+
 def cmd_optimize(a) -> int:
+    if a.cover is not None:
+        return cmd_optimize_cover(a)
     from ..analysis.horizon_validation import covers, validate_horizon_certificate
     from ..certificates.optimize import optimize_certificate
     spec = _load(a.design)
@@ -137,9 +224,26 @@ def cmd_optimize(a) -> int:
     return EXIT_OK if ok else EXIT_FAILED
 
 
+def cmd_horizon_cover(a) -> int:
+    from ..analysis.covering import certificate_family
+    from ..certificates.design import ControllerSpec
+    from ..certificates.horizon import BOUNDS
+    spec = _load(a.design)
+    bounds = BOUNDS if isinstance(spec, ControllerSpec) else (None,)
+    results = [_cover(certificate_family(spec, b or "growth", delta_rule=DELTA_CHOICES[a.delta]), a) for b in bounds]
+    if a.json:
+        print(json.dumps([r.to_dict() for r in results], indent=2, default=float))
+    else:
+        for r in results:
+            print("\n".join(_cover_text(r)))
+    return EXIT_OK if any(r.N is not None for r in results) else EXIT_FAILED
+
+
 def cmd_horizon(a) -> int:
     from ..analysis.horizon_validation import covers
     from ..certificates.horizon import BOUNDS, horizon_certificate
+    if a.cover is not None:
+        return cmd_horizon_cover(a)
     spec = _load(a.design)
     rule = DELTA_CHOICES[a.delta]
     rows = []
@@ -160,6 +264,18 @@ def cmd_horizon(a) -> int:
             print(f"{r['bound']:>9}: N_min = {r['N_min']}, alpha_{r['N']} = {r['alpha_at_N']:.4g}, "
                   f"covers V_N <= {r['sublevel']:.4g}{extra}")
     return EXIT_OK
+
+
+def _cover_options(p, what: str) -> None:
+    from ..checks import cli_type, integer, number
+    p.add_argument("--cover", nargs="+", type=_state_arg, default=None, metavar="X0",
+                   help=f"{what}; each X0 is comma-separated numbers (6 states; an inner-loop design also takes "
+                        "its full state), e.g. --cover 0,0.15,-0.1,0,0,0. Proved: V_N(X0) <= the cost of a feasible "
+                        "plan; not covered: a lower bound of V_N(X0) above the level. Exit 1 if no horizon covers")
+    p.add_argument("--max-horizon", type=cli_type(integer, "--max-horizon", low=2), default=400,
+                   help="largest horizon the --cover search examines (default 400)")
+    p.add_argument("--psi", type=cli_type(number, "--psi", low=-math.pi, high=math.pi), default=0.0,
+                   help="yaw of the --cover states, in [-pi, pi] (default 0)")
 
 
 def _range(name, default):
@@ -200,6 +316,8 @@ def add_parser(sub) -> None:
     o.add_argument("--x0", nargs=6, type=finite_float, default=None, help="check whether x0 is covered (solves V_N(x0))")
     o.add_argument("--validate", type=int_at_least(0), default=0, metavar="N",
                    help="validate on N sampled states (solves u-NMPC)")
+    _cover_options(o, "the smallest horizon whose optimised certificate (largest certified level at each N) "
+                      "provably contains every given state")
     o.add_argument("--seed", type=int, default=0)
     o.add_argument("--json", action="store_true")
     o.set_defaults(func=cmd_optimize)
@@ -208,5 +326,7 @@ def add_parser(sub) -> None:
     h.add_argument("--delta", choices=sorted(DELTA_CHOICES), default="exact")
     h.add_argument("--N", type=int_at_least(2), default=None, help="horizon to examine, >= 2 (default: the design's)")
     h.add_argument("--x0", nargs=6, type=finite_float, default=None)
+    _cover_options(h, "for each certificate of the design (its own gains and M; an inner-loop design: its one "
+                      "certificate), the smallest horizon whose certified set provably contains every given state")
     h.add_argument("--json", action="store_true")
     h.set_defaults(func=cmd_horizon)
