@@ -39,7 +39,7 @@ import scipy.optimize
 
 from ..errors import ParameterError
 from ..model.local_controller import FeedbackGains
-from .axis import acl_block, exact_uz, lyapunov_closed_form, q_star_block, r_bar
+from .axis import acl_block, acl_coefficients, eig_2x2, exact_uz, lyapunov_closed_form, q_star_block, r_bar
 from .design import ControllerSpec, horizon_bound_array
 from .horizon import BOUNDS, DELTA_RULES, HorizonCertificate, alpha_closed_form, growth_gammas, horizon_certificate
 from .tuning import FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, certificate_closed_form, grid_search
@@ -107,23 +107,48 @@ class AxisProblem:
         return q_star_block(k1, k2, q, r_bar(self.lam_R, self.uz(delta_rule), self.g))
 
     def growth(self, k1, k2, q, N, delta_rule="exact"):
-        """γ_1..γ_N of the growth bound on the axis blocks (the x/y blocks dominate z)."""
-        return growth_gammas(acl_block(k1, k2, self.dt), self.q_star(k1, k2, q, delta_rule), q * np.eye(2), N)
+        """γ_1..γ_N of the growth bound on the axis blocks (the x/y blocks dominate z):
+        :func:`.horizon.growth_gammas` written out for 2×2 blocks with Q = q I2 (scalar arithmetic;
+        the optimiser evaluates it ~10⁴ times; equal to the general code, tested)."""
+        a1, a2, a3, a4 = (float(v) for v in acl_coefficients(k1, k2, self.dt))
+        s11, s12, s22 = (float(v) for v in self.q_star(k1, k2, q, delta_rule)[[0, 0, 1], [0, 1, 1]])
+        m11, m12, m21, m22 = 1.0, 0.0, 0.0, 1.0             # A_clⁱ
+        S11 = S12 = S22 = 0.0
+        out = np.empty(N)
+        for k in range(N):
+            t11, t12 = s11 * m11 + s12 * m21, s11 * m12 + s12 * m22
+            t21, t22 = s12 * m11 + s22 * m21, s12 * m12 + s22 * m22
+            S11 += m11 * t11 + m21 * t21
+            S12 += m11 * t12 + m21 * t22
+            S22 += m12 * t12 + m22 * t22
+            out[k] = (0.5 * (S11 + S22) + math.sqrt(0.25 * (S11 - S22) ** 2 + S12 * S12)) / q
+            m11, m12, m21, m22 = a1 * m11 + a2 * m21, a1 * m12 + a2 * m22, a3 * m11 + a4 * m21, a3 * m12 + a4 * m22
+        return out
+
+    def lyapunov_gamma(self, k1, k2, q, delta_rule="exact") -> float:
+        """γ_∞ = λmax(S)/q, S − A_clᵀSA_cl = Q* on the axis block, by the closed form (58) of P
+        (S = s11 P for M = Q*/s11)."""
+        s11, s12, s22 = (float(v) for v in self.q_star(k1, k2, q, delta_rule)[[0, 0, 1], [0, 1, 1]])
+        p1, p2, p3 = (float(v) for v in lyapunov_closed_form(k1, k2, s22 / s11, s12 / s11, 1.0, self.dt))
+        return s11 * float(eig_2x2(p1, p2, p3)[1]) / q
 
     def sublevel(self, k1, k2, m2, m3, q, delta_rule="exact"):
-        """c_ℓ = q δ / λmax(P) (the covered sublevel of V_N) for the axis design."""
-        p1, p2, p3 = (float(v) for v in lyapunov_closed_form(k1, k2, m2, m3, 1.0, self.dt))
-        P = np.array([[p1, p3], [p3, p2]])
-        lam = np.linalg.eigvalsh(P)
-        if lam[0] <= 0:
+        """c_ℓ = q δ / λmax(P) (the covered sublevel of V_N) for the axis design (P of (57)-(58),
+        its eigenvalues (59))."""
+        if not m2 - m3 * m3 > 1e-9 * m2:                   # M (55) numerically singular: no certificate
             return -math.inf
+        p1, p2, p3 = (float(v) for v in lyapunov_closed_form(k1, k2, m2, m3, 1.0, self.dt))
+        det = p1 * p2 - p3 * p3
+        hi = float(eig_2x2(p1, p2, p3)[1])
+        if not (det > 1e-12 * p1 * p2 and hi > 0):
+            return -math.inf
+        lo = det / hi
         if delta_rule == "exact":
-            k = np.array([k1, k2])
-            w = k @ np.linalg.solve(P, k)
+            w = (k1 * k1 * p2 - 2 * k1 * k2 * p3 + k2 * k2 * p1) / det                    # kᵀP⁻¹k
             delta = self.uz("exact") ** 2 / w
         else:
-            delta = lam[0] * self.U**2 / (k1**2 + k2**2)
-        return q * delta / lam[1]
+            delta = lo * self.U**2 / (k1**2 + k2**2)
+        return q * delta / hi
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,19 +187,17 @@ def alpha_and_level(ax: AxisProblem, bound: str, N: int, delta_rule: str = "exac
     """(α_N, level) of the axis design (k1, k2, m2, m3, q) under ``bound`` at horizon N, as a
     function: α_N by the closed form (:func:`.horizon.alpha_closed_form`) of the bound's γ_k, the
     level c_ℓ (``growth``, ``lyapunov``: :meth:`AxisProblem.sublevel`) or c of (43) (``paper``)."""
-    import scipy.linalg
 
     def f(k1, k2, m2, m3, q):
         if bound == "paper":
-            cf = certificate_closed_form(k1, k2, m2, m3, q1=q, q2=q, lam_max_R=ax.lam_R, U=ax.U, g=ax.g, dt=ax.dt)
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                cf = certificate_closed_form(k1, k2, m2, m3, q1=q, q2=q, lam_max_R=ax.lam_R, U=ax.U, g=ax.g, dt=ax.dt)
             gam, lev = float(cf["gamma"]), float(cf["c"])
             if not (math.isfinite(gam) and gam > 1 and math.isfinite(lev)):
                 return -math.inf, -math.inf
             return alpha_closed_form(np.full(N, gam)), lev
         if bound == "lyapunov":
-            S = scipy.linalg.solve_discrete_lyapunov(acl_block(k1, k2, ax.dt).T, ax.q_star(k1, k2, q, delta_rule))
-            g_inf = float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1] / q)
-            a = alpha_closed_form(np.full(N, g_inf))
+            a = alpha_closed_form(np.full(N, ax.lyapunov_gamma(k1, k2, q, delta_rule)))
         else:
             a = alpha_closed_form(ax.growth(k1, k2, q, N, delta_rule))
         return a, ax.sublevel(k1, k2, m2, m3, q, delta_rule)
@@ -210,13 +233,36 @@ def largest_level(ax: AxisProblem, bound: str, N: int, *, delta_rule: str = "exa
         nev[0] += 1
         scored.append((al >= alpha_min, lev if al >= alpha_min else al, k1, k2))
     scored.sort(key=lambda r: (r[0], r[1]), reverse=True)
-    z0s = [ax.encode(k1, k2, m2, m3, q, True, optimize_q) for k1, k2, m2, m3, q in starts]
-    z0s += [ax.encode(k1, k2, 1.0, 0.0, ax.q0, True, optimize_q) for _, _, k1, k2 in scored[:3]]
-    scouts = sorted((_nm(obj, z0, 1500) for z0 in z0s), key=lambda r: r.fun)   # every start, briefly
-    polished = [_nm(obj, r.x) for r in scouts[:2]]                              # the two best, fully
-    best = min(polished + scouts[:1], key=lambda r: r.fun)
+    cands = list(starts) + [(k1, k2, 1.0, 0.0, ax.q0) for _, _, k1, k2 in scored[:4]]
+    if bound != "paper":             # α does not depend on M: start each candidate at its best M
+        cands = [(k1, k2, *_best_M(ax, k1, k2, q, delta_rule, nev), q) for k1, k2, _, _, q in cands]
+    z0s = [ax.encode(k1, k2, m2, m3, q, True, optimize_q) for k1, k2, m2, m3, q in cands]
+    z0s.sort(key=obj)
+    polished = [_nm(obj, z0) for z0 in z0s[:3]]                                 # the three best starts, fully
+    best = min(polished, key=lambda r: r.fun)
     best = min((best, _nm(obj, best.x)), key=lambda r: r.fun)                  # and a restart there
-    return ax.decode(best.x, True, optimize_q)
+    z = best.x
+    # polish on the constraint α_N = alpha_min, where the maximum sits, with SLSQP (smooth there)
+    def lev(z):
+        nev[0] += 1
+        k1, k2, m2, m3, q = ax.decode(z, True, optimize_q)
+        a, lv = f(k1, k2, m2, m3, q)
+        return a, lv, q
+
+    def neg_log_level(z):
+        _, lv, q = lev(z)
+        return -math.log(max(lv, 1e-300)) + pen(q)
+
+    try:
+        r = scipy.optimize.minimize(neg_log_level, z, method="SLSQP",
+                                    constraints=[{"type": "ineq", "fun": lambda z: (lev(z)[0] - alpha_min) * 1e4}],
+                                    options={"ftol": 1e-13, "maxiter": 200})
+        a_new, _, _ = lev(r.x)
+        if np.all(np.isfinite(r.x)) and a_new >= alpha_min and obj(r.x) < obj(z):
+            z = r.x
+    except (ValueError, OverflowError, np.linalg.LinAlgError):      # pragma: no cover - keep the Nelder-Mead point
+        pass
+    return ax.decode(z, True, optimize_q)
 
 
 def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon: int | None = None,

@@ -261,4 +261,6 @@ def value_lower_bound(x0, N: int, Q, R, vehicle: Vehicle, psi: float = 0.0, plan
     D = first + lin + float(quad.sum()) + float(sig.sum())
     mag = abs(first) + abs(lin) + float(np.abs(quad).sum()) + float(np.abs(sig).sum())
     allowance = 1e-12 * float(np.linalg.cond(Q)) * mag
-    return ValueLowerBound(max(D - allowance, 0.0), N, D, allowance, lam)
+    if D - allowance < first * (1 - 1e-12):          # λ = 0 gives D = x0ᵀQx0: never return less
+        return ValueLowerBound(first * (1 - 1e-12), N, first, first * 1e-12, np.zeros_like(lam))
+    return ValueLowerBound(D - allowance, N, D, allowance, lam)
