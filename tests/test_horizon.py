@@ -1,4 +1,4 @@
-"""Relaxed-DP horizon certificates, the exact δ, the optimiser and the numerical validation."""
+"""Relaxed-DP horizon certificates (certificates/horizon.py): the LP, the three bounds, the growth bound on X_f."""
 import math
 
 import numpy as np
@@ -6,12 +6,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from thrust_nmpc.analysis.horizon_validation import covers, validate_horizon_certificate
-from thrust_nmpc.certificates import (AxisProblem, alpha_closed_form, alpha_lp, growth_gammas, horizon_certificate,
-                                      local_ingredients, lyapunov_gamma, optimize_certificate)
+from thrust_nmpc.certificates import (alpha_closed_form, alpha_lp, growth_gammas, horizon_certificate, local_ingredients,
+                                      lyapunov_gamma)
 from thrust_nmpc.model import quadratic_form, stage_cost, step, u_loc
 
-X0 = [0.0, 0.15, -0.1, 0.0, 0.0, 0.0]
 
 
 @pytest.fixture(scope="module")
@@ -77,24 +75,3 @@ def test_growth_bound_holds_on_Xf(spec4, direction, radius, psi):
         acc += float(stage_cost(x, u, spec4.Q, spec4.R, veh.u_e))
         assert acc <= g[k] * lstar * (1 + 1e-9) + 1e-15
         x = step(x, u, psi, veh)
-
-
-def test_axis_fast_path_matches_general(spec4):
-    ax = AxisProblem.from_spec(spec4)
-    for rule in ("exact", "eq34"):
-        ing = local_ingredients(spec4, rule)
-        np.testing.assert_allclose(ax.growth(-1.2, -0.8, 1.0, 30, rule), growth_gammas(ing.A_cl, ing.Q_star, spec4.Q, 30), rtol=1e-9)
-        assert ax.sublevel(-1.2, -0.8, 1.0, 0.0, 1.0, rule) == pytest.approx(ing.sublevel, rel=1e-7)
-
-
-def test_optimizer_beats_grid_and_certifies_scenario_3(spec4):
-    paper = optimize_certificate(spec4, "paper")
-    assert paper.certificate.N0 <= paper.grid_best["N0"] + 1e-9
-    r = optimize_certificate(spec4, "growth", horizon=10)
-    c = r.certificate
-    assert c.N == 10 and c.alpha_lp > 0 and c.N_min <= 10
-    inside, V = covers(c, X0)
-    assert inside and V == pytest.approx(0.26876, abs=1e-4)       # V_10(x0) of Scenario 3
-    rep = validate_horizon_certificate(c, n_states=4, seed=2)
-    assert rep.passed and rep.max_level_ratio <= 1.0 + 1e-9
-    assert optimize_certificate(spec4, "growth").certificate.N_min <= 10

@@ -234,13 +234,14 @@ def largest_level(ax: AxisProblem, bound: str, N: int, *, delta_rule: str = "exa
         scored.append((al >= alpha_min, lev if al >= alpha_min else al, k1, k2))
     scored.sort(key=lambda r: (r[0], r[1]), reverse=True)
     cands = list(starts) + [(k1, k2, 1.0, 0.0, ax.q0) for _, _, k1, k2 in scored[:4]]
-    if bound != "paper":             # α does not depend on M: start each candidate at its best M
-        cands = [(k1, k2, *_best_M(ax, k1, k2, q, delta_rule, nev), q) for k1, k2, _, _, q in cands]
+    if bound != "paper":             # α does not depend on M: start each candidate (gains) at its best M
+        gains = list(dict.fromkeys((round(k1, 12), round(k2, 12), q) for k1, k2, _, _, q in cands))
+        cands = [(k1, k2, *_best_M(ax, k1, k2, q, delta_rule, nev), q) for k1, k2, q in gains]
     z0s = [ax.encode(k1, k2, m2, m3, q, True, optimize_q) for k1, k2, m2, m3, q in cands]
     z0s.sort(key=obj)
-    polished = [_nm(obj, z0) for z0 in z0s[:3]]                                 # the three best starts, fully
+    polished = [_nm(obj, z0, 2000) for z0 in z0s[:3]]                           # the three best starts
     best = min(polished, key=lambda r: r.fun)
-    best = min((best, _nm(obj, best.x)), key=lambda r: r.fun)                  # and a restart there
+    best = min((best, _nm(obj, best.x, 1500)), key=lambda r: r.fun)            # and a restart there
     z = best.x
     # polish on the constraint α_N = alpha_min, where the maximum sits, with SLSQP (smooth there)
     def lev(z):
