@@ -179,7 +179,8 @@ class HorizonCertificate:
     certifies; ``gammas`` γ_1..γ_N; ``alpha_lp`` and ``alpha_closed`` α_N by the LP and the closed
     form; ``sublevel`` c_ℓ: the certificate covers the sublevel set {V_N <= c_ℓ} (for ``paper``,
     c of (43)); ``delta``, ``delta_rule``; ``spec``; ``N0`` (paper bound: (20)) and ``gamma``
-    (constant bounds)."""
+    (constant bounds); ``level`` (``delta_rule="exact"``): the proved level δ = ``level.delta`` of
+    :func:`~.terminal_set.admissible_level` with its gridded estimate ``level.gridded``."""
 
     bound: str
     spec: ControllerSpec
@@ -193,6 +194,7 @@ class HorizonCertificate:
     delta_rule: str
     N0: float | None = None
     gamma: float | None = None
+    level: AdmissibleLevel | None = None    # the proved exact X_f level with its gridded estimate ("exact")
 
     @property
     def alpha(self) -> float:
@@ -215,6 +217,9 @@ class HorizonCertificate:
             out["N0"] = self.N0
         if self.gamma is not None:
             out["gamma"] = self.gamma
+        if self.level is not None:
+            out["delta_gridded"] = self.level.gridded
+            out["delta_gap_to_gridded"] = self.level.grid_gap
         return out
 
 
@@ -231,18 +236,19 @@ def horizon_certificate(spec: ControllerSpec, bound: str = "growth", delta_rule:
         gam = np.full(N, d.gamma)
         return HorizonCertificate("paper", spec, N, d.N_min, gam, alpha_lp(gam), alpha_closed_form(gam),
                                   d.c, d.delta, "eq34", N0=d.N0, gamma=d.gamma)
-    ing = local_ingredients(spec, delta_rule)
+    ing = local_ingredients(spec, delta_rule, grid=True)
     if bound == "lyapunov":
         g_inf = lyapunov_gamma(ing.A_cl, ing.Q_star, spec.Q)
         gam = np.full(N, g_inf)
         N0 = horizon_bound(g_inf)
         return HorizonCertificate("lyapunov", spec, N, int(math.floor(N0)) + 1, gam, alpha_lp(gam),
-                                  alpha_closed_form(gam), ing.sublevel, ing.delta, delta_rule, N0=N0, gamma=g_inf)
+                                  alpha_closed_form(gam), ing.sublevel, ing.delta, delta_rule, N0=N0, gamma=g_inf,
+                                  level=ing.level)
     N_probe = max(N, 2)
     g_all = growth_gammas(ing.A_cl, ing.Q_star, spec.Q, max(N_probe, 400))
     N_min = smallest_horizon(lambda n: g_all[:n], N_max=len(g_all))
     gam = g_all[:N]
     return HorizonCertificate("growth", spec, N, N_min, gam, alpha_lp(gam), alpha_closed_form(gam),
-                              ing.sublevel, ing.delta, delta_rule)
+                              ing.sublevel, ing.delta, delta_rule, level=ing.level)
 
 

@@ -117,6 +117,13 @@ def _state_arg(text: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _delta_note(c: dict) -> str:
+    """', proved; gridded estimate ... (relative gap ...)' for an exact X_f level."""
+    if c.get("delta_gridded") is None:
+        return ""
+    return f", proved; gridded estimate {c['delta_gridded']:.10g}, relative gap {c['delta_gap_to_gridded']:.1e}"
+
+
 def _cover_progress(row) -> None:
     import sys
     lv = f"level {row.level.level:.4g}" if row.level.certified else "not certified"
@@ -142,8 +149,8 @@ def _cover_text(res) -> list[str]:
         c = cov.level.summary
         if "k1" in c:
             lines.append(f"  certificate at N = {res.N}: {c['bound']} bound, k1 = {c['k1']:.6g}, k2 = {c['k2']:.6g}, "
-                         f"M = {np.round(c['M'], 6).tolist()}, X_f level delta = {c['delta']:.6g} ({c['delta_rule']}"
-                         + (", proved" if c['delta_rule'] == "exact" else "") + f"), alpha_N = {c['alpha']:.4g}, "
+                         f"M = {np.round(c['M'], 6).tolist()}, X_f level delta = {c['delta']:.10g} ({c['delta_rule']}"
+                         + _delta_note(c) + f"), alpha_N = {c['alpha']:.4g}, "
                          f"covers V_N <= {c['sublevel']:.6g}")
         else:
             lines.append(f"  certificate at N = {res.N}: alpha_N = {c['alpha']:.4g}, covers V_N <= {c['sublevel']:.4g}")
@@ -208,7 +215,7 @@ def cmd_optimize(a) -> int:
         print(f"bound {a.bound}: N_min = {out['N_min']}, alpha_N = {out['alpha']:.4g}, "
               f"covers V_N <= {out['sublevel']:.4g}")
         print(f"  k1 = {out['k1']:.4f}, k2 = {out['k2']:.4f}, M = {np.round(out['M'], 4).tolist()}, "
-              f"Q = {out['Q_scale']:.4g} I6, delta = {out['delta']:.4g} ({out['delta_rule']})")
+              f"Q = {out['Q_scale']:.4g} I6, delta = {out['delta']:.4g} ({out['delta_rule']}{_delta_note(out)})")
         if "N0" in out:
             print(f"  N0 = {out['N0']:.3f} (grid best {res.grid_best['N0']:.3f})")
         if "x0" in out:
@@ -251,6 +258,8 @@ def cmd_horizon(a) -> int:
         c = horizon_certificate(spec.replace(scheme="u-nmpc", N=a.N or max(2, spec.N)), b, rule)
         r = {"bound": b, "N": c.N, "alpha_at_N": c.alpha_lp, "N_min": c.N_min, "sublevel": c.sublevel,
              "delta": c.delta, "delta_rule": c.delta_rule}
+        if c.level is not None:
+            r.update(delta_gridded=c.level.gridded, delta_gap_to_gridded=c.level.grid_gap)
         if a.x0 is not None and c.N_min is not None:
             cu = horizon_certificate(spec.replace(scheme="u-nmpc", N=c.N_min), b, rule)
             inside, V = covers(cu, a.x0)
@@ -262,7 +271,8 @@ def cmd_horizon(a) -> int:
         for r in rows:
             extra = f", V_N(x0) = {r['V_N_x0']:.4f} ({'covered' if r['x0_covered'] else 'not covered'})" if "V_N_x0" in r else ""
             print(f"{r['bound']:>9}: N_min = {r['N_min']}, alpha_{r['N']} = {r['alpha_at_N']:.4g}, "
-                  f"covers V_N <= {r['sublevel']:.4g}{extra}")
+                  f"covers V_N <= {r['sublevel']:.4g}{extra}; X_f level delta = {r['delta']:.10g} "
+                  f"({r['delta_rule']}{_delta_note(r)})")
     return EXIT_OK
 
 

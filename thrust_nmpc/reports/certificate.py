@@ -59,6 +59,14 @@ def flight_certificate_text(d: FlightDesign, audit: AuditReport | None = None) -
     return "\n".join(lines)
 
 
+def _exact_level_line(d: Design) -> str:
+    """The largest admissible X_f level (u_loc ∈ U for every ψ): proved, with the gridded estimate."""
+    from ..certificates.terminal_set import admissible_level
+    lv = admissible_level(d.P, d.spec.gains, d.spec.vehicle)
+    return (f"  δ* exact     {lv.delta:.10g}   proved (trust-region duals, exact arithmetic; {lv.binding} bind): the "
+            f"largest level with u_loc ∈ U (4) for every ψ; gridded estimate {lv.gridded:.10g} (gap {lv.grid_gap:.1e})")
+
+
 def certificate_text(d: Design | FlightDesign, audit: AuditReport | None = None) -> str:
     if isinstance(d, FlightDesign):
         return flight_certificate_text(d, audit)
@@ -77,6 +85,7 @@ def certificate_text(d: Design | FlightDesign, audit: AuditReport | None = None)
         f"               Lyapunov residual |A_clᵀPA_cl − P + M| = {d.lyapunov_residual:.3g}",
         f"  r² (34)      {d.r2:.6f}",
         f"  δ {d.delta_source:<10} {d.delta:.6f}   (largest δ inside Prop. 1's box: {d.delta_box_max:.6f})",
+        _exact_level_line(d),
         f"  ρ (36)       {d.rho:.6f}   (exact contraction on X_f: {d.rho_effective:.6f})",
         f"  Γ (31)       λmax = {eig_max(d.Gamma):.6f}",
         f"  Q* (40)      λmax = {eig_max(d.Q_star):.6f}",
