@@ -1,5 +1,6 @@
 """Analyses: the numerical validation of horizon certificates
-(:mod:`.horizon_validation`), feasibility from a state (:mod:`.feasibility`: Remark 2 and the
+(:mod:`.horizon_validation`), the smallest horizon whose certified set provably contains given
+states (:mod:`.covering`), feasibility from a state (:mod:`.feasibility`: Remark 2 and the
 classification of states in or outside X_N), regions of attraction as campaigns (:mod:`.regions`:
 X_N, the certified sets of u-NMPC, the empirical regions of closed loops), and the inner loop
 identified from a log (:mod:`.identification`)."""
@@ -9,6 +10,9 @@ from .._lazy import lazy_exports
 _EXPORTS = {
     "ValidationReport": ".horizon_validation", "covers": ".horizon_validation",
     "validate_horizon_certificate": ".horizon_validation",
+    "covering_horizon": ".covering", "certificate_family": ".covering", "CertificateFamily": ".covering",
+    "CoverResult": ".covering", "ValueEnclosure": ".covering", "value_enclosure": ".covering",
+    "plan_cost": ".covering",
     "minimal_feasible_horizon": ".feasibility", "terminal_reachability": ".feasibility",
     "classify_feasibility": ".feasibility", "Feasibility": ".feasibility",
     "FeasibilityOracle": ".feasibility", "terminal_values": ".feasibility",

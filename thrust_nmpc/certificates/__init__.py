@@ -1,7 +1,8 @@
 """Stability certificates: Propositions 1-4 and Procedures 1-2 (:mod:`.design`), the terminal set
 (:mod:`.ellipsoid`, :mod:`.terminal_set`), the numerical audit (:mod:`.audit`), Section V's tuning
 (:mod:`.axis`, :mod:`.tuning`, :mod:`.optimize`) and the u-NMPC horizon certificates by relaxed
-dynamic programming (:mod:`.horizon`); the inner-loop-aware designs' terminal ingredients and
+dynamic programming (:mod:`.horizon`) with proved lower bounds of the u-NMPC value
+(:mod:`.value_bounds`); the inner-loop-aware designs' terminal ingredients and
 horizon (:mod:`.flight`) and their audit (:mod:`.flight_audit`).  numpy/scipy only: nothing here
 imports Pyomo."""
 
@@ -14,9 +15,10 @@ from .flight import FlightDesign, FlightSpec, certify_flight, certify_spec, flig
 from .flight_audit import audit_flight_design
 from .horizon import (BOUNDS, DELTA_RULES, HorizonCertificate, LocalIngredients, alpha_closed_form, alpha_lp,
                       growth_gammas, horizon_certificate, local_ingredients, lyapunov_gamma, smallest_horizon)
-from .optimize import AxisProblem, OptimizationResult, optimize_certificate
+from .optimize import AxisProblem, OptimizationResult, largest_level, optimize_certificate
 from .terminal_set import AdmissibleLevel, admissible_level, gridded_admissible_delta, max_abs_uz
 from .tuning import GridResult, certificate_closed_form, gamma2_mesh, grid_search
+from .value_bounds import ValueLowerBound, stage_lower_bound, support_min, value_lower_bound
 
 __all__ = [
     "SCHEMES", "ControllerSpec", "Design", "certify", "design", "procedure_1", "procedure_2",
@@ -29,5 +31,6 @@ __all__ = [
     "local_ingredients", "growth_gammas", "lyapunov_gamma", "alpha_lp", "alpha_closed_form",
     "smallest_horizon",
     "GridResult", "grid_search", "certificate_closed_form", "gamma2_mesh",
-    "AxisProblem", "OptimizationResult", "optimize_certificate",
+    "AxisProblem", "OptimizationResult", "optimize_certificate", "largest_level",
+    "ValueLowerBound", "value_lower_bound", "stage_lower_bound", "support_min",
 ]
