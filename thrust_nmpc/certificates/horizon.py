@@ -228,6 +228,10 @@ def horizon_certificate(spec: ControllerSpec, bound: str = "growth", delta_rule:
     """Certificate of ``bound`` for ``spec`` at horizon ``N`` (default ``spec.N``)."""
     if bound not in BOUNDS:
         raise ParameterError(f"bound={bound!r} is not one of {BOUNDS}")
+    if not isinstance(spec, ControllerSpec):
+        raise ParameterError(f"{getattr(spec, 'name', spec)!r} is not one of the paper's designs: the bounds here need "
+                             "u_loc (22); an inner-loop design's certificate is computed by thrust-nmpc certify FILE "
+                             "(and tune horizon FILE --cover)")
     N = spec.N if N is None else int(N)
     if N < 2:
         raise ParameterError(f"N={N} must be >= 2 for the relaxed-DP analysis")

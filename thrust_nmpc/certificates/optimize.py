@@ -68,6 +68,9 @@ class AxisProblem:
 
     @classmethod
     def from_spec(cls, spec: ControllerSpec) -> "AxisProblem":
+        if not isinstance(spec, ControllerSpec):
+            raise ParameterError(f"the optimiser tunes the gains and M of the paper's designs; {getattr(spec, 'name', spec)!r} "
+                                 "is not one (an inner-loop design's certificate: thrust-nmpc tune horizon FILE)")
         Q = spec.Q
         if not np.allclose(Q, Q[0, 0] * np.eye(6)) or not np.allclose(spec.U, spec.U[0]):
             raise ParameterError("the optimiser handles Q = q I6 and equal U_x = U_y = U_z only")
