@@ -137,3 +137,32 @@ def test_cli_horizon_cover_and_errors(root, capsys):
             rc = exc.code
         err = capsys.readouterr().err
         assert rc == 2 and words in err and "Traceback" not in err, (argv, err)
+
+
+def test_search_logic_with_a_new_family(table_iv):
+    """A new kind is one class: a family whose level grows with N (0.1 N − 0.45: N = 4 not certified)
+    and whose lower bound is the first stage.  Section VI's x0 (V_N ≈ 0.16–0.30 for N = 5..12):
+    N = 5, 6 undecided (lower 0.0325 <= level < upper), covered at N = 7 (level 0.25 >= V_7 = 0.21)."""
+    from thrust_nmpc.analysis.covering import CertificateFamily, LevelAtN
+
+    class Growing(CertificateFamily):
+        name, fixed_level, N_min, nx = "toy", False, 4, 6
+
+        def __init__(self):
+            self.paper = PaperFamily(table_iv.spec, "growth")
+
+        def level(self, N):
+            lv = 0.1 * N - 0.45
+            return LevelAtN(N, lv if lv > 0 else None, lv, None, {"N": N, "alpha": lv, "sublevel": lv})
+
+        def problem(self, N):
+            return self.paper.problem(N)
+
+    rows = []
+    r = covering_horizon(Growing(), X0, progress=rows.append)
+    assert [h.verdict for h in r.history] == ["not certified", "undecided", "undecided", "covered"] and r.N == 7
+    assert rows == list(r.history) and r.covering is r.history[-1]
+    e = r.covering.enclosures[0]
+    assert e.upper <= r.covering.level.level == pytest.approx(0.25) and e.lower == pytest.approx(0.0325)
+    short = covering_horizon(Growing(), X0, N_max=5)
+    assert short.N is None and not short.proved_never and "N_max = 5" in short.reason

@@ -72,8 +72,7 @@ def test_optimizer_beats_grid_and_certifies_scenario_3(spec4, growth_at):
 def test_largest_level_at_a_horizon(spec4, growth_at):
     """N = 5 (the smallest certified horizon) and N = 6: the level the covering search uses, re-certified
     by the general 6×6 code with the proved X_f level (same α_N and level); levels grow with N."""
-    smallest = optimize_certificate(spec4, "growth").certificate
-    assert smallest.N == 5 and smallest.sublevel == pytest.approx(growth_at[5].sublevel, rel=1e-6)
+    assert growth_at[5].N_min == 5               # the smallest certified horizon (test_covering: its search starts there)
     assert growth_at[5].sublevel == pytest.approx(0.0760408, rel=1e-5)
     assert growth_at[6].sublevel == pytest.approx(0.341010, rel=1e-5)
     assert growth_at[5].sublevel < growth_at[6].sublevel < growth_at[10].sublevel
@@ -97,8 +96,7 @@ def test_optimised_certificate_sampled(growth_at, N):
 
 
 def test_largest_level_other_bounds(spec4):
-    """Paper's bound at N = 152: a larger certified level than the N0-minimising design's c (43);
-    N = 2 cannot be certified by it (exit 1 on the command line)."""
+    """Paper's bound at N = 152: a larger certified level than the N0-minimising design's c (43)
+    (N = 2, which it cannot certify: tests/test_reliability.py, exit 1)."""
     at152 = optimize_certificate(spec4, "paper", horizon=152).certificate
     assert at152.certified and at152.sublevel > 0.2949 and at152.sublevel == pytest.approx(0.35316, abs=1e-3)
-    assert not optimize_certificate(spec4, "paper", horizon=2).certificate.certified
