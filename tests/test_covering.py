@@ -121,6 +121,7 @@ def test_cli_horizon_cover_and_errors(root, capsys):
     for argv, words in [
         (["optimize", "--cover", "0,0.15,-0.1,0,0,0", "--horizon", "6"], "--horizon fixes it"),
         (["optimize", "--cover", "0,0.15,-0.1,0,0,0", "--optimize-q"], "--optimize-q"),
+        (["optimize", "--cover", "0,0.15,-0.1,0,0,0", "--x0", "0", "0", "0", "0", "0", "0"], "put the state in --cover"),
         (["optimize", "--cover", "0,0.15,x"], "is not a state"),
         (["optimize", "--cover", "0,0.15,-0.1"], "expected (6,)"),
         (["optimize", "--cover", "0,0.15,nan,0,0,0"], "non-finite"),

@@ -167,6 +167,9 @@ def cmd_optimize_cover(a) -> int:
     from ..errors import ParameterError
     if a.horizon is not None:
         raise ParameterError("--cover searches the horizon and --horizon fixes it: give one of them")
+    if a.x0 is not None:
+        raise ParameterError("--x0 checks one state against the certificate found, --cover searches the horizon "
+                             "for states: put the state in --cover")
     if a.optimize_q:
         raise ParameterError("--cover with --optimize-q: scaling Q changes the controller (its V_N), so the states "
                              "would be covered for another controller; give one of them")
