@@ -127,6 +127,7 @@ def test_cli_horizon_cover_and_errors(root, capsys):
         (["optimize", "--cover", "0,0.15,nan,0,0,0"], "non-finite"),
         (["horizon", f, "--cover", "0,0,0,0,0,0", "--max-horizon", "1"], "--max-horizon"),
         (["horizon", f, "--cover", "0,0,0,0,0,0", "--psi", "4"], "--psi"),
+        (["horizon", f, "--cover", "0,0,0,0,0,0", "--N", "12"], "give --cover alone"),
         (["optimize", "--design", str(root / "scenarios" / "flight_u_nmpc.toml"), "--cover", "0,0.15,-0.1,0,0,0"],
          "no tuning to optimise"),
         (["optimize", "--design", str(root / "scenarios" / "flight_u_nmpc.toml")], "is not one"),
