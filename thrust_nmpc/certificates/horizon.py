@@ -27,9 +27,11 @@ the LP uses a bound lies in X_f; and V_N(x⁺) <= V_N(x) keeps the set invariant
 c_ℓ = c of (43).  The paper's Theorem 2 claims the larger set {V_N <= cγ} through the argument of
 its reference [16], which is not re-derived here.
 
-δ is (34) (``delta_rule="eq34"``) or the largest admissible δ of
-:func:`~thrust_nmpc.certificates.terminal_set.largest_admissible_delta` (``"exact"``); with the
-latter, Γ (31) and Q* (40) use U_z = max_{X_f} |u_z| in place of Proposition 1's U_z.
+δ is (34) (``delta_rule="eq34"``) or the largest admissible δ (``"exact"``): the proved lower
+bound of :func:`~thrust_nmpc.certificates.terminal_set.admissible_level` (trust-region duals
+evaluated in exact rational arithmetic; within 1e-15 of the true level), so no certificate here
+rests on a grid; with it, Γ (31) and Q* (40) use U_z = max_{X_f} |u_z| (rounded up) in place of
+Proposition 1's U_z.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import scipy.optimize
 from ..errors import CertificateError, ParameterError
 from ..linalg import eig_max
 from .design import ControllerSpec, certify, gamma_matrix, horizon_bound, lyapunov_P, q_star
-from .terminal_set import largest_admissible_delta, max_abs_uz
+from .terminal_set import AdmissibleLevel, admissible_level, max_abs_uz
 
 BOUNDS = ("paper", "lyapunov", "growth")
 DELTA_RULES = ("exact", "eq34")
@@ -133,7 +135,8 @@ def smallest_horizon(gammas_of_N, N_max: int = 5000) -> int | None:
 
 @dataclass(frozen=True, eq=False)
 class LocalIngredients:
-    """X_f, Γ and Q* of a spec under a δ rule (the inputs of every horizon bound)."""
+    """X_f, Γ and Q* of a spec under a δ rule (the inputs of every horizon bound); ``level`` the
+    proved admissible level with its gridded estimate (``delta_rule="exact"``; None for eq34)."""
 
     P: np.ndarray
     delta: float
@@ -143,14 +146,19 @@ class LocalIngredients:
     Q_star: np.ndarray
     A_cl: np.ndarray
     sublevel: float     # c_ℓ = δ / λmax(Q^-1/2 P Q^-1/2): the covered set is {V_N <= c_ℓ}
+    level: AdmissibleLevel | None = None
 
 
-def local_ingredients(spec: ControllerSpec, delta_rule: str = "exact") -> LocalIngredients:
+def local_ingredients(spec: ControllerSpec, delta_rule: str = "exact", grid: bool = False) -> LocalIngredients:
+    """The ingredients of the horizon bounds; ``grid`` also computes the gridded estimate of the
+    exact level (for reports: :func:`~.terminal_set.admissible_level`)."""
     d = certify(spec)
+    level = None
     if delta_rule == "eq34":
         delta, Uz, Gamma, Qs = d.delta, float(spec.U[2]), d.Gamma, d.Q_star
     elif delta_rule == "exact":
-        delta, _ = largest_admissible_delta(d.P, spec.gains, spec.vehicle)
+        level = admissible_level(d.P, spec.gains, spec.vehicle, grid=grid)
+        delta = level.delta
         Uz = max_abs_uz(d.P, spec.gains, delta)
         if not Uz < spec.vehicle.g:
             raise CertificateError(f"max |u_z| on X_f = {Uz:g} is not < g; Γ (31) undefined")
@@ -160,7 +168,7 @@ def local_ingredients(spec: ControllerSpec, delta_rule: str = "exact") -> LocalI
         raise ParameterError(f"delta_rule={delta_rule!r} is not one of {DELTA_RULES}")
     Li = _whiten(spec.Q)
     sublevel = delta / eig_max(Li @ d.P @ Li.T)
-    return LocalIngredients(d.P, float(delta), delta_rule, Uz, Gamma, Qs, d.A_cl, float(sublevel))
+    return LocalIngredients(d.P, float(delta), delta_rule, Uz, Gamma, Qs, d.A_cl, float(sublevel), level)
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,7 +179,8 @@ class HorizonCertificate:
     certifies; ``gammas`` γ_1..γ_N; ``alpha_lp`` and ``alpha_closed`` α_N by the LP and the closed
     form; ``sublevel`` c_ℓ: the certificate covers the sublevel set {V_N <= c_ℓ} (for ``paper``,
     c of (43)); ``delta``, ``delta_rule``; ``spec``; ``N0`` (paper bound: (20)) and ``gamma``
-    (constant bounds)."""
+    (constant bounds); ``level`` (``delta_rule="exact"``): the proved level δ = ``level.delta`` of
+    :func:`~.terminal_set.admissible_level` with its gridded estimate ``level.gridded``."""
 
     bound: str
     spec: ControllerSpec
@@ -185,6 +194,7 @@ class HorizonCertificate:
     delta_rule: str
     N0: float | None = None
     gamma: float | None = None
+    level: AdmissibleLevel | None = None    # the proved exact X_f level with its gridded estimate ("exact")
 
     @property
     def alpha(self) -> float:
@@ -207,6 +217,9 @@ class HorizonCertificate:
             out["N0"] = self.N0
         if self.gamma is not None:
             out["gamma"] = self.gamma
+        if self.level is not None:
+            out["delta_gridded"] = self.level.gridded
+            out["delta_gap_to_gridded"] = self.level.grid_gap
         return out
 
 
@@ -215,6 +228,10 @@ def horizon_certificate(spec: ControllerSpec, bound: str = "growth", delta_rule:
     """Certificate of ``bound`` for ``spec`` at horizon ``N`` (default ``spec.N``)."""
     if bound not in BOUNDS:
         raise ParameterError(f"bound={bound!r} is not one of {BOUNDS}")
+    if not isinstance(spec, ControllerSpec):
+        raise ParameterError(f"{getattr(spec, 'name', spec)!r} is not one of the paper's designs: the bounds here need "
+                             "u_loc (22); an inner-loop design's certificate is computed by thrust-nmpc certify FILE "
+                             "(and tune horizon FILE --cover)")
     N = spec.N if N is None else int(N)
     if N < 2:
         raise ParameterError(f"N={N} must be >= 2 for the relaxed-DP analysis")
@@ -223,18 +240,19 @@ def horizon_certificate(spec: ControllerSpec, bound: str = "growth", delta_rule:
         gam = np.full(N, d.gamma)
         return HorizonCertificate("paper", spec, N, d.N_min, gam, alpha_lp(gam), alpha_closed_form(gam),
                                   d.c, d.delta, "eq34", N0=d.N0, gamma=d.gamma)
-    ing = local_ingredients(spec, delta_rule)
+    ing = local_ingredients(spec, delta_rule, grid=True)
     if bound == "lyapunov":
         g_inf = lyapunov_gamma(ing.A_cl, ing.Q_star, spec.Q)
         gam = np.full(N, g_inf)
         N0 = horizon_bound(g_inf)
         return HorizonCertificate("lyapunov", spec, N, int(math.floor(N0)) + 1, gam, alpha_lp(gam),
-                                  alpha_closed_form(gam), ing.sublevel, ing.delta, delta_rule, N0=N0, gamma=g_inf)
+                                  alpha_closed_form(gam), ing.sublevel, ing.delta, delta_rule, N0=N0, gamma=g_inf,
+                                  level=ing.level)
     N_probe = max(N, 2)
     g_all = growth_gammas(ing.A_cl, ing.Q_star, spec.Q, max(N_probe, 400))
     N_min = smallest_horizon(lambda n: g_all[:n], N_max=len(g_all))
     gam = g_all[:N]
     return HorizonCertificate("growth", spec, N, N_min, gam, alpha_lp(gam), alpha_closed_form(gam),
-                              ing.sublevel, ing.delta, delta_rule)
+                              ing.sublevel, ing.delta, delta_rule, level=ing.level)
 
 

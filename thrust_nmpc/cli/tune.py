@@ -100,7 +100,104 @@ def _load(path):
     return load_spec(path)
 
 
+def _state_arg(text: str):
+    """One state of --cover: comma-separated numbers, e.g. 0,0.15,-0.1,0,0,0."""
+    import argparse
+
+    from ..checks import vector
+    from ..errors import ParameterError
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a state: give comma-separated numbers, "
+                                         "e.g. 0,0.15,-0.1,0,0,0") from None
+    try:
+        return vector("--cover state", values).tolist()
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _delta_note(c: dict) -> str:
+    """', proved; gridded estimate ... (relative gap ...)' for an exact X_f level."""
+    if c.get("delta_gridded") is None:
+        return ""
+    return f", proved; gridded estimate {c['delta_gridded']:.10g}, relative gap {c['delta_gap_to_gridded']:.1e}"
+
+
+def _cover_progress(row) -> None:
+    import sys
+    lv = f"level {row.level.level:.4g}" if row.level.certified else "not certified"
+    print(f"  N = {row.N}: {lv}: {row.verdict} ({row.reason})", file=sys.stderr, flush=True)
+
+
+def _cover_text(res) -> list[str]:
+    """Lines describing a covering search (:class:`~thrust_nmpc.analysis.covering.CoverResult`)."""
+    lines = [f"{res.family}: " + (f"smallest covering horizon N = {res.N}" if res.N is not None else
+                                  f"NO covering horizon found ({res.reason})")]
+    for h in res.history:
+        lv = f"level c_N = {h.level.level:.6g}, alpha_N = {h.level.alpha:.3g}" if h.level.certified else \
+            f"not certified (alpha_N = {h.level.alpha:.3g})"
+        lines.append(f"  N = {h.N}: {lv}: {h.verdict.upper()}")
+        for i, e in enumerate(h.enclosures):
+            lines.append(f"    state {i}: {e.lower:.9g} <= V_N <= {e.upper:.9g}")
+        if h.enclosures:
+            lines.append(f"    (upper: cost of a feasible plan, a proof; lower: {h.enclosures[0].lower_method})")
+        if not h.enclosures:
+            lines.append(f"    {h.reason}")
+    cov = res.covering
+    if cov is not None:
+        c = cov.level.summary
+        if "k1" in c:
+            lines.append(f"  certificate at N = {res.N}: {c['bound']} bound, k1 = {c['k1']:.6g}, k2 = {c['k2']:.6g}, "
+                         f"M = {np.round(c['M'], 6).tolist()}, X_f level delta = {c['delta']:.10g} ({c['delta_rule']}"
+                         + _delta_note(c) + f"), alpha_N = {c['alpha']:.4g}, "
+                         f"covers V_N <= {c['sublevel']:.6g}")
+        else:
+            lines.append(f"  certificate at N = {res.N}: alpha_N = {c['alpha']:.4g}, covers V_N <= {c['sublevel']:.4g}")
+    return lines
+
+
+def _cover(family, a):
+    from ..analysis.covering import covering_horizon
+    return covering_horizon(family, a.cover, a.psi, N_max=a.max_horizon, progress=_cover_progress)
+
+
+def cmd_optimize_cover(a) -> int:
+    from ..analysis.covering import certificate_family
+    from ..errors import ParameterError
+    if a.horizon is not None:
+        raise ParameterError("--cover searches the horizon and --horizon fixes it: give one of them")
+    if a.x0 is not None:
+        raise ParameterError("--x0 checks one state against the certificate found, --cover searches the horizon "
+                             "for states: put the state in --cover")
+    if a.optimize_q:
+        raise ParameterError("--cover with --optimize-q: scaling Q changes the controller (its V_N), so the states "
+                             "would be covered for another controller; give one of them")
+    spec = _load(a.design)
+    t0 = time.perf_counter()
+    fam = certificate_family(spec, a.bound, optimize=True, delta_rule=DELTA_CHOICES[a.delta])
+    res = _cover(fam, a)
+    out = res.to_dict()
+    out["seconds"] = time.perf_counter() - t0
+    if a.validate and res.N is not None:
+        from ..analysis.horizon_validation import validate_horizon_certificate
+        out["validation"] = validate_horizon_certificate(res.covering.level.certificate, n_states=a.validate,
+                                                         seed=a.seed).to_dict()
+    if a.json:
+        print(json.dumps(out, indent=2, default=float))
+    else:
+        print("\n".join(_cover_text(res)))
+        if "validation" in out:
+            v = out["validation"]
+            print(f"  validation on {v['n_states']} states: worst relaxed-DP margin {v['worst_rdp_margin']:.3g}, "
+                  f"worst growth margin {v['worst_growth_margin']:.3g} -> " + ("passed" if v["passed"] else "FAILED"))
+    ok = res.N is not None and ("validation" not in out or out["validation"]["passed"])
+    return EXIT_OK if ok else EXIT_FAILED
+
+
 def cmd_optimize(a) -> int:
+    if a.cover is not None:
+        return cmd_optimize_cover(a)
     from ..analysis.horizon_validation import covers, validate_horizon_certificate
     from ..certificates.optimize import optimize_certificate
     spec = _load(a.design)
@@ -121,7 +218,7 @@ def cmd_optimize(a) -> int:
         print(f"bound {a.bound}: N_min = {out['N_min']}, alpha_N = {out['alpha']:.4g}, "
               f"covers V_N <= {out['sublevel']:.4g}")
         print(f"  k1 = {out['k1']:.4f}, k2 = {out['k2']:.4f}, M = {np.round(out['M'], 4).tolist()}, "
-              f"Q = {out['Q_scale']:.4g} I6, delta = {out['delta']:.4g} ({out['delta_rule']})")
+              f"Q = {out['Q_scale']:.4g} I6, delta = {out['delta']:.4g} ({out['delta_rule']}{_delta_note(out)})")
         if "N0" in out:
             print(f"  N0 = {out['N0']:.3f} (grid best {res.grid_best['N0']:.3f})")
         if "x0" in out:
@@ -137,9 +234,30 @@ def cmd_optimize(a) -> int:
     return EXIT_OK if ok else EXIT_FAILED
 
 
+def cmd_horizon_cover(a) -> int:
+    from ..analysis.covering import certificate_family
+    from ..certificates.design import ControllerSpec
+    from ..certificates.horizon import BOUNDS
+    from ..errors import ParameterError
+    if a.N is not None or a.x0 is not None:
+        raise ParameterError("--cover searches the horizon for its states; --N fixes the horizon and --x0 checks a "
+                             "state at it: give --cover alone (put the state in --cover)")
+    spec = _load(a.design)
+    bounds = BOUNDS if isinstance(spec, ControllerSpec) else (None,)
+    results = [_cover(certificate_family(spec, b or "growth", delta_rule=DELTA_CHOICES[a.delta]), a) for b in bounds]
+    if a.json:
+        print(json.dumps([r.to_dict() for r in results], indent=2, default=float))
+    else:
+        for r in results:
+            print("\n".join(_cover_text(r)))
+    return EXIT_OK if any(r.N is not None for r in results) else EXIT_FAILED
+
+
 def cmd_horizon(a) -> int:
     from ..analysis.horizon_validation import covers
     from ..certificates.horizon import BOUNDS, horizon_certificate
+    if a.cover is not None:
+        return cmd_horizon_cover(a)
     spec = _load(a.design)
     rule = DELTA_CHOICES[a.delta]
     rows = []
@@ -147,6 +265,8 @@ def cmd_horizon(a) -> int:
         c = horizon_certificate(spec.replace(scheme="u-nmpc", N=a.N or max(2, spec.N)), b, rule)
         r = {"bound": b, "N": c.N, "alpha_at_N": c.alpha_lp, "N_min": c.N_min, "sublevel": c.sublevel,
              "delta": c.delta, "delta_rule": c.delta_rule}
+        if c.level is not None:
+            r.update(delta_gridded=c.level.gridded, delta_gap_to_gridded=c.level.grid_gap)
         if a.x0 is not None and c.N_min is not None:
             cu = horizon_certificate(spec.replace(scheme="u-nmpc", N=c.N_min), b, rule)
             inside, V = covers(cu, a.x0)
@@ -158,8 +278,21 @@ def cmd_horizon(a) -> int:
         for r in rows:
             extra = f", V_N(x0) = {r['V_N_x0']:.4f} ({'covered' if r['x0_covered'] else 'not covered'})" if "V_N_x0" in r else ""
             print(f"{r['bound']:>9}: N_min = {r['N_min']}, alpha_{r['N']} = {r['alpha_at_N']:.4g}, "
-                  f"covers V_N <= {r['sublevel']:.4g}{extra}")
+                  f"covers V_N <= {r['sublevel']:.4g}{extra}; X_f level delta = {r['delta']:.10g} "
+                  f"({r['delta_rule']}{_delta_note(r)})")
     return EXIT_OK
+
+
+def _cover_options(p, what: str) -> None:
+    from ..checks import cli_type, integer, number
+    p.add_argument("--cover", nargs="+", type=_state_arg, default=None, metavar="X0",
+                   help=f"{what}; each X0 is comma-separated numbers (6 states; an inner-loop design also takes "
+                        "its full state), e.g. --cover 0,0.15,-0.1,0,0,0. Proved: V_N(X0) <= the cost of a feasible "
+                        "plan; not covered: a lower bound of V_N(X0) above the level. Exit 1 if no horizon covers")
+    p.add_argument("--max-horizon", type=cli_type(integer, "--max-horizon", low=2), default=400,
+                   help="largest horizon the --cover search examines (default 400)")
+    p.add_argument("--psi", type=cli_type(number, "--psi", low=-math.pi, high=math.pi), default=0.0,
+                   help="yaw of the --cover states, in [-pi, pi] (default 0)")
 
 
 def _range(name, default):
@@ -200,6 +333,8 @@ def add_parser(sub) -> None:
     o.add_argument("--x0", nargs=6, type=finite_float, default=None, help="check whether x0 is covered (solves V_N(x0))")
     o.add_argument("--validate", type=int_at_least(0), default=0, metavar="N",
                    help="validate on N sampled states (solves u-NMPC)")
+    _cover_options(o, "the smallest horizon whose optimised certificate (largest certified level at each N) "
+                      "provably contains every given state")
     o.add_argument("--seed", type=int, default=0)
     o.add_argument("--json", action="store_true")
     o.set_defaults(func=cmd_optimize)
@@ -208,5 +343,7 @@ def add_parser(sub) -> None:
     h.add_argument("--delta", choices=sorted(DELTA_CHOICES), default="exact")
     h.add_argument("--N", type=int_at_least(2), default=None, help="horizon to examine, >= 2 (default: the design's)")
     h.add_argument("--x0", nargs=6, type=finite_float, default=None)
+    _cover_options(h, "for each certificate of the design (its own gains and M; an inner-loop design: its one "
+                      "certificate), the smallest horizon whose certified set provably contains every given state")
     h.add_argument("--json", action="store_true")
     h.set_defaults(func=cmd_horizon)
