@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from thrust_nmpc.analysis import regions as R
 from thrust_nmpc.analysis.feasibility import FeasibilityOracle, terminal_values, verify_plan
+from thrust_nmpc.certificates.design_kind import CertifiedDesign
 from thrust_nmpc.errors import ParameterError
 from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.nmpc import NMPCProblem
@@ -108,6 +109,26 @@ class EightStates(PredictionModel):
         return self.base.local_input(np.asarray(x)[..., :6], psi)
 
 
+class _SyntheticDesign(CertifiedDesign):
+    """A design kind of its own (the protocol's members) for the 8-state model; not certified."""
+    prediction_model, default_solver = "tests.test_regions:EightStates", "casadi_ipopt"
+
+    def __init__(self, spec, P, delta):
+        self.spec, self.P, self.delta = spec, P, delta
+
+    def check_state_constraints(self, X):
+        pass
+
+    def audit(self, **sizes):
+        raise NotImplementedError
+
+    def verdict(self, audit=None, N=None):
+        return False, "synthetic"
+
+    def certificate_text(self, audit=None):
+        return "synthetic"
+
+
 def test_regions_are_generic_in_the_prediction_model(p1):
     """A slice in the plane of an extra state of a model without an affine structure: columns
     named like the model's states, the other states at the model's rest value, feasible points
@@ -116,8 +137,8 @@ def test_regions_are_generic_in_the_prediction_model(p1):
     P8 = np.zeros((8, 8))
     P8[:6, :6], P8[6:, 6:] = d.P, np.eye(2)
     Q8 = np.eye(8)
-    design = SimpleNamespace(spec=SimpleNamespace(N=3, scheme="nmpc-t", Q=Q8, R=d.spec.R, vehicle=d.spec.vehicle,
-                                                  name="synthetic"), P=P8, delta=d.delta)
+    design = _SyntheticDesign(SimpleNamespace(N=3, scheme="nmpc-t", Q=Q8, R=d.spec.R, vehicle=d.spec.vehicle,
+                                              name="synthetic"), P8, d.delta)
     model = EightStates(TranslationalModel(d.spec.vehicle, d.spec.gains))
     pr = NMPCProblem(design, N=3, model=model)
     assert affine_structure(model) is None

@@ -318,12 +318,11 @@ def region_plant(scenario, psi: float):
     for the paper's designs without delay; for an inner-loop-aware design, the simulated vehicle
     with the design's own lags and gains, its inner loop at rest (hover, level) at t = 0 — the
     augmented state "attitude at rest"."""
-    from ..certificates.flight import FlightDesign
     from ..simulation.plant import PlantSettings
     delay = scenario.settings.delay_steps
-    if isinstance(scenario.design, FlightDesign):
-        L = scenario.design.spec.loop
-        tau_T = L.tau_thrust if scenario.design.spec.layout.thrust else 0.0
+    L = scenario.design.inner_loop
+    if L is not None:
+        tau_T = L.tau_thrust if L.thrust_state else 0.0
         return PlantSettings(attitude_tau=(L.tau_roll, L.tau_pitch), attitude_gain=(L.gain_roll, L.gain_pitch),
                              thrust_tau=tau_T, thrust_gain=L.gain_thrust, delay_steps=delay, yaw0=float(psi))
     return PlantSettings(delay_steps=delay, yaw0=float(psi)) if delay else None
@@ -453,16 +452,14 @@ def certified_set(design, N: int, certificate: str = "growth") -> CertifiedSet:
     V_N itself does not depend on them (u-NMPC has no terminal
     ingredients), so both sets are sublevel sets of the same function.  For an inner-loop-aware
     design: its relaxed-DP certificate (:mod:`thrust_nmpc.certificates.flight`)."""
-    from ..certificates.flight import FlightDesign
-    from ..certificates.horizon import alpha_lp, horizon_certificate
+    from ..certificates.horizon import horizon_certificate
     if certificate not in CERTIFICATES:
         raise ParameterError(f"certificate={certificate!r} is not one of {CERTIFICATES}")
     if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 2:
         raise ParameterError(f"N={N!r} must be an integer >= 2 (relaxed dynamic programming)")
-    if isinstance(design, FlightDesign):
-        alpha = alpha_lp(design.gammas[:N]) if N <= len(design.gammas) else float("nan")
-        return CertifiedSet(int(N), design.sublevel if alpha > 0 else None, float(alpha), design.N_min,
-                            "relaxed DP around the LQR (certificates/flight.py)")
+    if design.carries_horizon_certificate:
+        c = design.horizon_certificate(int(N))
+        return CertifiedSet(c.N, c.level, c.alpha, c.N_min, c.source)
     spec = design.spec.replace(scheme="u-nmpc")
     if certificate in ("growth", "paper"):
         c = horizon_certificate(spec, certificate, N=int(N))
@@ -480,8 +477,7 @@ def _value_solver(problem: NMPCProblem, solver: str):
     """One compiled solver per (problem, solver) in each worker process (building it is the slow
     part; every solve of :func:`value_points` starts from its own guesses)."""
     from ..nmpc.solver import NMPCSolver
-    mode = "persistent" if solver.startswith("casadi_") or solver == "cyipopt" else "rebuild"
-    return worker_cached("value-solver", (problem, solver), lambda: NMPCSolver(problem, solver, {}, mode))
+    return worker_cached("value-solver", (problem, solver), lambda: NMPCSolver(problem, solver, {}))
 
 
 def value_points(problem: NMPCProblem, psi: float, points, level: float, solver: str = "casadi_sqp",

@@ -1,4 +1,5 @@
-"""Stability certificates: Propositions 1-4 and Procedures 1-2 (:mod:`.design`), the terminal set
+"""Stability certificates: the design-kind protocol every layer above uses (:mod:`.design_kind`),
+Propositions 1-4 and Procedures 1-2 (:mod:`.design`), the terminal set
 (:mod:`.ellipsoid`, :mod:`.terminal_set`), the numerical audit (:mod:`.audit`), Section V's tuning
 (:mod:`.axis`, :mod:`.tuning`, :mod:`.optimize`) and the u-NMPC horizon certificates by relaxed
 dynamic programming (:mod:`.horizon`); the inner-loop-aware designs' terminal ingredients and
@@ -6,6 +7,7 @@ horizon (:mod:`.flight`) and their audit (:mod:`.flight_audit`).  numpy/scipy on
 imports Pyomo."""
 
 from .audit import AuditReport, CheckResult, audit_design, audit_margins
+from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate
 from .design import (SCHEMES, ControllerSpec, Design, certify, check_saturation_limits, contraction_rate,
                      design, gamma_matrix, horizon_bound, horizon_bound_array, largest_equal_saturation,
                      lyapunov_P, procedure_1, procedure_2, q_star, saturation_margins, terminal_radius_sq)
@@ -19,6 +21,7 @@ from .terminal_set import largest_admissible_delta, max_abs_uz
 from .tuning import GridResult, certificate_closed_form, gamma2_mesh, grid_search
 
 __all__ = [
+    "CertifiedDesign", "DesignSpec", "SublevelCertificate",
     "SCHEMES", "ControllerSpec", "Design", "certify", "design", "procedure_1", "procedure_2",
     "saturation_margins", "check_saturation_limits", "largest_equal_saturation", "gamma_matrix",
     "lyapunov_P", "terminal_radius_sq", "contraction_rate", "q_star", "horizon_bound", "horizon_bound_array",

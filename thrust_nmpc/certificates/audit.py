@@ -13,6 +13,9 @@ units (the smallest distance of T, φ, θ to the bounds of (4)); (ii)-(iv) are d
 so that they do not vanish trivially near the origin.  The report gives the worst margin of
 each statement, the state and ψ where it occurs.  (iii) is required for NMPC-t only: for a
 u-NMPC design (where M ⪰ Q* usually fails) it is reported as information.
+
+The design audited is a :class:`~.design.Design` (named, not imported: the design's own
+``audit()`` calls this module).
 """
 
 from __future__ import annotations
@@ -24,7 +27,6 @@ import numpy as np
 from ..model.costs import quadratic_form, stage_cost, terminal_cost
 from ..model.dynamics import step
 from ..model.local_controller import u_loc
-from .design import Design
 
 CHECKS = {
     "input_admissible": "(i) u_loc(x) in U (4)",
@@ -79,7 +81,7 @@ class AuditReport:
                 **{c.name: c.to_dict() for c in self.checks}}
 
 
-def audit_margins(design: Design, x: np.ndarray, psi: np.ndarray) -> dict[str, np.ndarray]:
+def audit_margins(design: "Design", x: np.ndarray, psi: np.ndarray) -> dict[str, np.ndarray]:
     """Margins of (i)-(iv) at states ``x`` (n, 6) and yaws ``psi`` (n,); see module doc."""
     spec = design.spec
     veh = spec.vehicle
@@ -98,14 +100,14 @@ def audit_margins(design: Design, x: np.ndarray, psi: np.ndarray) -> dict[str, n
     }
 
 
-def sample_terminal_set(design: Design, n_states: int, rng: np.random.Generator) -> np.ndarray:
+def sample_terminal_set(design: "Design", n_states: int, rng: np.random.Generator) -> np.ndarray:
     """Half of the states on ∂X_f, half inside X_f."""
     E = design.terminal_set
     nb = n_states // 2
     return np.vstack([E.sample_boundary(nb, rng), E.sample_interior(n_states - nb, rng)])
 
 
-def audit_design(design: Design, n_states: int = 10_000, n_psi: int = 13, seed: int = 0,
+def audit_design(design: "Design", n_states: int = 10_000, n_psi: int = 13, seed: int = 0,
                  psi_grid: np.ndarray | None = None) -> AuditReport:
     """Audit ``design`` at ``n_states`` samples of X_f for each ψ of a grid over [−π, π]."""
     rng = np.random.default_rng(seed)

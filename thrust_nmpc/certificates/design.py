@@ -10,8 +10,9 @@ Every quantity of the paper's certificates is a pure function here:
 :class:`ControllerSpec` holds what the user chooses (Procedure steps 1-4 and the horizon);
 :func:`procedure_1` / :func:`procedure_2` return a frozen :class:`Design` holding every
 certificate quantity.  A spec may carry ``P_given`` / ``delta_given`` (numbers typed in from a
-table): the design then uses them in place of (32)/(34), so that :mod:`thrust_nmpc.audit` can
-check the printed values themselves.
+table): the design then uses them in place of (32)/(34), so that :mod:`.audit` can check the
+printed values themselves.  The two classes are the paper's design kind
+(:mod:`.design_kind`: ``spec.certify()``, the audit, the verdict, the certificate's text, ...).
 """
 
 from __future__ import annotations
@@ -23,10 +24,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from ..checks import integer, number
 from ..errors import CertificateError, ParameterError
-from ..linalg import as_finite_array, eig_max, eig_min, matrix, require_definite, vector3
+from ..linalg import eig_max, eig_min, matrix, require_definite, vector3
 from ..model.local_controller import FeedbackGains, closed_loop_matrix
 from ..model.vehicle import Vehicle
+from .design_kind import CertifiedDesign, DesignSpec
 from .ellipsoid import Ellipsoid
 
 SCHEMES = ("nmpc-t", "u-nmpc")
@@ -136,7 +139,7 @@ def horizon_bound(gamma: float) -> float:
 
 # ---------------------------------------------------------------- specs and designs ------------
 @dataclass(frozen=True, eq=False)
-class ControllerSpec:
+class ControllerSpec(DesignSpec):
     """What the designer chooses (Procedures 1-2, steps 1-4) plus the horizon.
 
     Attributes
@@ -184,25 +187,24 @@ class ControllerSpec:
             raise ParameterError(f"gains={self.gains!r} must be a FeedbackGains")
         self.gains.check(self.vehicle.dt)
         set_("U", check_saturation_limits(self.U, self.vehicle))
-        if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
-            raise ParameterError(f"N={self.N!r} must be an integer >= 1")
-        set_("N", int(self.N))
+        set_("N", integer("N", self.N, low=1))
         if self.P_given is not None:
             set_("P_given", require_definite("P_given", matrix("P_given", self.P_given, 6)))
         if self.delta_given is not None:
-            d = float(as_finite_array("delta_given", self.delta_given, ()))
-            if d <= 0:
-                raise ParameterError(f"delta_given={d:g} must be > 0")
-            set_("delta_given", d)
+            set_("delta_given", number("delta_given", self.delta_given, low=0.0, low_open=True))
 
     def replace(self, **changes) -> "ControllerSpec":
         """A copy with some fields changed (validated again)."""
         from dataclasses import replace
         return replace(self, **changes)
 
+    def certify(self) -> "Design":
+        """Propositions 1-4 for this spec (:func:`certify`)."""
+        return certify(self)
+
 
 @dataclass(frozen=True, eq=False)
-class Design:
+class Design(CertifiedDesign):
     """A controller spec together with every certificate quantity of Propositions 1-4.
 
     Attributes (equation numbers of the paper)
@@ -276,6 +278,91 @@ class Design:
             "lyapunov_residual": self.lyapunov_residual,
             "delta_box_max": self.delta_box_max,
         }
+
+    # ------------------------------------------------------------ the design-kind protocol
+    prediction_model = "thrust_nmpc.nmpc.prediction:TranslationalModel"
+    default_solver = "casadi_sqp"
+
+    def check_state_constraints(self, X) -> None:
+        """Remark 1 for NMPC-t: X_f ⊆ X, i.e. max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j for
+        every row (u-NMPC has no terminal set: any X)."""
+        if self.spec.scheme != "nmpc-t":
+            return
+        s = self.terminal_set.support(X.H)
+        bad = np.flatnonzero(s > X.h)
+        if bad.size:
+            j = int(bad[0])
+            raise ParameterError(
+                f"X_f is not inside the state constraints X (Remark 1): row {j} of H gives "
+                f"max over X_f of H_j x = {s[j]:.6g} > h_j = {X.h[j]:.6g}; decrease the gains or δ")
+
+    def audit(self, **sizes):
+        """Propositions 1-4's audit on the nonlinear model (:func:`~.audit.audit_design`)."""
+        from .audit import audit_design
+        return audit_design(self, **sizes)
+
+    def verdict(self, audit=None, N: int | None = None) -> tuple[bool, str]:
+        """(certified, text) at horizon ``N`` (default the spec's): NMPC-t needs M ⪰ Q*
+        (Proposition 3, Theorem 1); u-NMPC needs N >= N0 of (20) (Proposition 4, Theorem 2); a
+        failed audit withdraws either."""
+        s = self.spec
+        N = s.N if N is None else N
+        if s.scheme == "nmpc-t":
+            ok = self.assumption_1_holds
+            text = ("CERTIFIED (Theorem 1)" if ok else
+                    f"NOT CERTIFIED: M ⪰ Q* fails (λmin(M − Q*) = {self.M_minus_Qstar:.4g} < 0, Proposition 3)")
+        else:
+            ok = N >= self.N0
+            text = ("CERTIFIED (Theorem 2, for V_N(x0) <= cγ)" if ok
+                    else f"NOT CERTIFIED by (20): N = {N} < N0 = {self.N0:.2f}")
+        if audit is not None and not audit.passed:
+            failed = ", ".join(c.statement for c in audit.checks if c.required and not c.passed)
+            ok, text = False, f"NOT CERTIFIED: AUDIT FAILED on {failed} (as computed: {text})"
+        return ok, text
+
+    def certificate_text(self, audit=None) -> str:
+        """The certificate of Propositions 1-4, with the audit's worst margins when given."""
+        s = self.spec
+        v = s.vehicle
+        U_max, binding = largest_equal_saturation(v)
+        sm = saturation_margins(s.U, v)
+        lines = [
+            f"Certificate: {s.name}  [{s.scheme}, N = {s.N}]",
+            f"  vehicle      {v.name}: g = {v.g} m/s², Δt = {v.dt} s, T_limit = {v.T_limit} m/s², "
+            f"ε_c = {np.degrees(v.eps_c):.4g}°",
+            f"  gains (26)   K1 = {s.gains.K1.tolist()}, K2 = {s.gains.K2.tolist()}: satisfied",
+            f"  Prop. 1      U = {s.U.tolist()}; margins (27) {sm['(27)']:.4g}, (28) {sm['(28)']:.4g}, "
+            f"(29) {sm['(29)']:.4g}; largest equal U = {U_max:.6f}, bound by {binding}",
+            f"  P ({self.P_source})  {_blocks(self.P)}   λ(P) ∈ [{eig_min(self.P):.4f}, {eig_max(self.P):.4f}]",
+            f"               Lyapunov residual |A_clᵀPA_cl − P + M| = {self.lyapunov_residual:.3g}",
+            f"  r² (34)      {self.r2:.6f}",
+            f"  δ {self.delta_source:<10} {self.delta:.6f}   (largest δ inside Prop. 1's box: {self.delta_box_max:.6f})",
+            f"  ρ (36)       {self.rho:.6f}   (exact contraction on X_f: {self.rho_effective:.6f})",
+            f"  Γ (31)       λmax = {eig_max(self.Gamma):.6f}",
+            f"  Q* (40)      λmax = {eig_max(self.Q_star):.6f}",
+            f"  M ⪰ Q*       λmin(M − Q*) = {self.M_minus_Qstar:.6f}: "
+            + ("holds (Proposition 3, Assumption 1)" if self.assumption_1_holds
+               else "FAILS (Proposition 3 not applicable)"),
+            f"  c, γ (43)    c = {self.c:.6f}, γ = {self.gamma:.6f}  (γ1 = {self.gamma1:.6f}, γ2 = {self.gamma2:.6f}, (50))",
+            f"  N0 (20)      {self.N0:.4f}  ->  smallest certified horizon {self.N_min}; horizon N = {s.N} "
+            + ("reaches it" if self.horizon_certified else "does not reach it"),
+        ]
+        if audit is not None:
+            lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ ∈ [−π, π], "
+                         "worst margins:")
+            for c in audit.checks:
+                tag = "ok " if c.passed else ("FAIL" if c.required else "info")
+                lines.append(f"    [{tag}] {c.statement:<46} {c.worst_margin: .4e}  at ψ = {c.worst_psi:+.3f}")
+        lines.append(f"  verdict      {self.verdict(audit)[1]}")
+        return "\n".join(lines)
+
+
+def _blocks(P: np.ndarray) -> str:
+    """P as the paper prints it when it has the block form [[a I3, b I3], [c I3, d I3]]."""
+    a, b, d = P[0, 0], P[0, 3], P[3, 3]
+    if np.allclose(P, np.kron([[a, b], [b, d]], np.eye(3)), atol=1e-9 * max(1, abs(P).max())):
+        return f"[[{a:.4f} I3, {b:.4f} I3], [{b:.4f} I3, {d:.4f} I3]]"
+    return np.array2string(P, precision=4, suppress_small=True)
 
 
 def certify(spec: ControllerSpec) -> Design:

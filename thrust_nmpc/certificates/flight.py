@@ -48,12 +48,96 @@ from ..errors import CertificateError, ParameterError
 from ..linalg import eig_max, eig_min, matrix, require_definite
 from ..model.inner_loop import InnerLoop, Layout, LinearStructure, linear_structure
 from ..model.vehicle import Vehicle
-from .design import SCHEMES, certify
+from .design import SCHEMES
 from .ellipsoid import Ellipsoid
 from .horizon import alpha_lp, smallest_horizon
 
+# ==================================================================================================
+# The design-kind protocol (:mod:`.design_kind`) of the inner-loop-aware designs: what the NMPC
+# layer, the closed loops, the reports and the campaigns ask of them.  One block: FlightSpec and
+# FlightDesign inherit it; the rest of this module does not depend on it.
+from ..checks import integer  # noqa: E402
+from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate  # noqa: E402
+
+class _FlightSpecKind(DesignSpec):
+    def certify(self) -> "FlightDesign":
+        """The terminal ingredients and the horizon certificate of this spec (:func:`certify_flight`)."""
+        return certify_flight(self)
+
+
+class _FlightDesignKind(CertifiedDesign):
+    prediction_model = "thrust_nmpc.nmpc.inner_loop_model:InnerLoopModel"
+    # casadi_sqp's convexified fallback fails far from hover on the inner-loop model (results/campaigns.md)
+    default_solver = "casadi_ipopt"
+    carries_horizon_certificate = True
+
+    @property
+    def inner_loop(self) -> InnerLoop:
+        """The inner loop of the prediction model (the spec's)."""
+        return self.spec.loop
+
+    def check_state_constraints(self, X) -> None:
+        raise ParameterError("state_constraints are not supported with an inner-loop design: its X_f is measured "
+                             "from a target that moves with the estimated bias, so Remark 1's check X_f ⊆ X does "
+                             "not apply")
+
+    def audit(self, **sizes):
+        """The sampled audit of the terminal ingredients (:func:`~.flight_audit.audit_flight_design`)."""
+        from .flight_audit import audit_flight_design
+        return audit_flight_design(self, **sizes)
+
+    def verdict(self, audit=None, N: int | None = None) -> tuple[bool, str]:
+        """:func:`flight_verdict`."""
+        return flight_verdict(self, audit, N)
+
+    def horizon_certificate(self, N: int) -> SublevelCertificate:
+        """The relaxed-DP certificate of u-NMPC at horizon N from the design's γ_k (module doc, point 4)."""
+        N = integer("N", N, low=2)
+        alpha = alpha_lp(self.gammas[:N]) if N <= len(self.gammas) else float("nan")
+        return SublevelCertificate(N, self.sublevel if alpha > 0 else None, float(alpha), self.N_min,
+                                   "relaxed DP around the LQR (certificates/flight.py)")
+
+    def certificate_text(self, audit=None) -> str:
+        """The certificate of the inner-loop-aware design, with the audit's worst margins when given."""
+        d, s = self, self.spec
+        v, lp = s.vehicle, s.loop
+        lin = d.linear
+        lines = [
+            f"Certificate: {s.name}  [{s.scheme}, inner-loop model, N = {s.N}]",
+            f"  vehicle      {v.name}: g = {v.g} m/s², Δt = {v.dt} s, T_limit = {v.T_limit} m/s², "
+            f"ε_c = {np.degrees(v.eps_c):.4g}°",
+            f"  inner loop   τ_φ = {lp.tau_roll:g} s, τ_θ = {lp.tau_pitch:g} s, τ_T = {lp.tau_thrust:g} s; gains "
+            f"k_φ = {lp.gain_roll:g}, k_θ = {lp.gain_pitch:g}, k_T = {lp.gain_thrust:g}; RK4 substeps {lp.substeps}",
+            f"  states       {', '.join(s.layout.state_names)}"
+            + (f"  (offset-free: bias d certified for ‖d‖ <= {s.disturbance_bound:g} m/s²)" if s.offset_free else ""),
+            f"  LQR          K = {np.array2string(d.K, precision=3, suppress_small=True, max_line_width=200)}",
+            f"               spectral radius of A + BK = {max(abs(np.linalg.eigvals(d.A_K))):.4f}; "
+            f"DARE residual {d.lqr_residual:.2g}",
+            f"  P            κ P_lqr, κ = {s.kappa:g}; λ(P) ∈ [{eig_min(d.P_state):.4g}, {eig_max(d.P_state):.4g}]",
+            f"  linear part  μ = {lin.mu:.4f} (κ − 1 at d = 0) over {lin.vertices} vertices of the biased Jacobians",
+            f"  δ            {d.delta:.6g}  (inputs in U: {d.delta_input:.6g}; remainder dominated: "
+            f"{d.delta_remainder:.6g}; binding: {d.binding})",
+            f"               proved (F(e⁺) − F(e) + ℓ)/ℓ <= {d.excess:.3g} on X_f; semi-axes "
+            f"{np.array2string(d.terminal_set_state.semi_axes(), precision=4)}",
+            f"               inner-loop outputs covered: T ∈ [{d.remainder.box[0]:.4f}, {d.remainder.box[1]:.4f}], "
+            f"|φ| <= {d.remainder.box[2]:.4f}, |θ| <= {d.remainder.box[3]:.4f}",
+            f"  ρ            {d.rho:.6f}  (F(e⁺) <= ρ F(e) on X_f)",
+            f"  u-NMPC       γ_2 = {d.gammas[1]:.4f} (γ_k <= {d.gammas.max():.4f}); smallest certified horizon "
+            f"N_min = {d.N_min}; α_N at N = {s.N}: {d.alpha:.4g}; covers V_N <= {d.sublevel:.4g}",
+        ]
+        if audit is not None:
+            lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ × sampled biases "
+                         f"‖d‖ <= {s.disturbance_bound:g} (d = 0 included), worst margins:")
+            for c in audit.checks:
+                tag = "ok " if c.passed else "FAIL"
+                lines.append(f"    [{tag}] {c.statement:<50} {c.worst_margin: .4e}  at ψ = {c.worst_psi:+.3f}")
+        lines.append(f"  verdict      {self.verdict(audit)[1]}")
+        return "\n".join(lines)
+# ==================================================================================================
+
+
 @dataclass(frozen=True, eq=False)
-class FlightSpec:
+class FlightSpec(_FlightSpecKind):
     """What the designer chooses for an inner-loop-aware design.
 
     Attributes
@@ -147,7 +231,7 @@ class RemainderBound:
 
 
 @dataclass(frozen=True, eq=False)
-class FlightDesign:
+class FlightDesign(_FlightDesignKind):
     """An inner-loop-aware design and its certificate (module doc).
 
     Attributes
@@ -471,8 +555,7 @@ def flight_verdict(d: FlightDesign, audit=None, N: int | None = None) -> tuple[b
 
 
 def certify_spec(spec):
-    """The certificate of either kind of spec: Propositions 1-4 (:func:`~.design.certify`) for a
-    :class:`~.design.ControllerSpec`, :func:`certify_flight` for a :class:`FlightSpec`."""
-    if isinstance(spec, FlightSpec):
-        return certify_flight(spec)
-    return certify(spec)
+    """The certificate of any design kind's spec: ``spec.certify()`` (:mod:`.design_kind`)."""
+    if not isinstance(spec, DesignSpec):
+        raise ParameterError(f"spec={spec!r} must be a design spec (ControllerSpec, FlightSpec, ...)")
+    return spec.certify()

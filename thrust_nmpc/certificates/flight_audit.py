@@ -24,7 +24,6 @@ from ..model.costs import quadratic_form
 from ..model.inner_loop import Discretisation, deviation_array, from_yaw_frame, step_array, target_state
 from .audit import AuditReport, CheckResult
 from .ellipsoid import Ellipsoid
-from .flight import FlightDesign
 
 CHECKS = {
     "input_admissible": "(i) local input in U (4)",

@@ -139,12 +139,9 @@ def _names(text: str) -> tuple[str, ...]:
 
 # ---------------------------------------------------------------- shared
 def _solver(args, design) -> str:
-    from ..certificates.flight import FlightDesign
-    if args.solver != "auto":
-        return args.solver
-    # casadi_sqp: the fastest converged path, closed loops within 2e-8 of IPOPT on model (1); on the
-    # inner-loop model its convexified fallback fails far from hover (results/campaigns.md)
-    return "casadi_ipopt" if isinstance(design, FlightDesign) else "casadi_sqp"
+    # auto: the design kind's fastest converged persistent path (casadi_sqp for model (1), closed
+    # loops within 2e-8 of IPOPT; casadi_ipopt for the inner-loop model, results/campaigns.md)
+    return design.default_solver if args.solver == "auto" else args.solver
 
 
 def _load(args):
@@ -219,8 +216,7 @@ def _certified(args, sc, summary: dict):
 
 
 def _certified_folder(args, sc) -> str:
-    from ..certificates.flight import FlightDesign
-    return "certified" if isinstance(sc.design, FlightDesign) else f"certified-{args.certificate}"
+    return "certified" if sc.design.carries_horizon_certificate else f"certified-{args.certificate}"
 
 
 def _prepare(args, *checks):

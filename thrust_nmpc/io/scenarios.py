@@ -32,8 +32,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..certificates.design import Design
-from ..certificates.flight import FlightDesign, certify_spec
+from ..certificates.design_kind import CertifiedDesign
 from ..errors import ParameterError
 from ..nmpc.problem import StateConstraints
 from ..nmpc.settings import ControllerSettings, settings_from_dict
@@ -109,13 +108,13 @@ def _read(path) -> tuple[dict, Path]:
     return read_toml(p), p
 
 
-def load_controller_config(path) -> tuple[Design | FlightDesign, ControllerSettings, StateConstraints | None]:
+def load_controller_config(path) -> tuple[CertifiedDesign, ControllerSettings, StateConstraints | None]:
     """(design, settings, state constraints) of a scenario file, or of a design file (its scheme,
     default settings)."""
     data, p = _read(path)
     if "design" not in data:                       # a design file
         d, source = design_table(data, p)
-        return certify_spec(spec_from_dict(d, source=source)), ControllerSettings(), None
+        return spec_from_dict(d, source=source).certify(), ControllerSettings(), None
     sc, _ = _scenario(data, p)
     return sc.design, sc.settings, sc.state_constraints
 
@@ -143,7 +142,7 @@ def _scenario(data: dict, path) -> tuple[Scenario, dict]:
     if controller not in CONTROLLERS:
         raise ParameterError(f"{path}: controller={controller!r} is not one of {CONTROLLERS}")
     d, source = design_table(data, path)
-    design = certify_spec(spec_from_dict(d, source=source))
+    design = spec_from_dict(d, source=source).certify()
     if controller != "local" and controller != design.spec.scheme:
         raise ParameterError(f"{path}: controller={controller!r} does not match the design's scheme "
                              f"{design.spec.scheme!r}")

@@ -33,7 +33,8 @@ TRANSLATIONAL_STATES = ("x", "y", "z", "vx", "vy", "vz")
 class PredictionModel:
     """Interface of a prediction model (module doc).  Subclasses set ``name``, ``nx``,
     ``state_names``, ``vehicle`` and implement :meth:`step`, :meth:`pyomo_dynamics` and
-    :meth:`local_input`."""
+    :meth:`local_input`; a ``from_design(design)`` constructor makes the model a design kind names
+    (:attr:`~thrust_nmpc.certificates.design_kind.CertifiedDesign.prediction_model`)."""
 
     name: str = "prediction model"
     nx: int = 6
@@ -116,6 +117,12 @@ class TranslationalModel(PredictionModel):
 
     def __init__(self, vehicle: Vehicle, gains: FeedbackGains):
         self.vehicle, self.gains = vehicle, gains
+
+    @classmethod
+    def from_design(cls, design) -> "TranslationalModel":
+        """The model a paper design (:class:`~thrust_nmpc.certificates.design.Design`) is
+        certified for: its vehicle and its gains K1, K2 of (23)."""
+        return cls(design.spec.vehicle, design.spec.gains)
 
     def step(self, x, u, psi) -> np.ndarray:
         return step(x, u, psi, self.vehicle)

@@ -6,7 +6,11 @@
 * u-NMPC (14)-(16): min Σ_{i<N} ℓ(x(i), u(i))  s.t. (15a)-(15c) (no terminal ingredients).
 
 Both optionally carry state constraints x(i) ∈ X (21), i = 1..N, with X a box or a polyhedron
-{x : H x <= h}; for NMPC-t, :func:`check_terminal_set_in` verifies X_f ⊆ X (Remark 1).
+{x : H x <= h}; the design says whether its certificate honours them
+(:meth:`~thrust_nmpc.certificates.design_kind.CertifiedDesign.check_state_constraints`: for the
+paper's NMPC-t, X_f ⊆ X, Remark 1).  A problem accepts any design kind
+(:mod:`thrust_nmpc.certificates.design_kind`) and predicts with the model the design is certified
+for (:func:`model_for_design`).
 """
 
 from __future__ import annotations
@@ -16,24 +20,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..certificates.design import Design
-from ..certificates.flight import FlightDesign
+from ..certificates.design_kind import CertifiedDesign
+from ..checks import integer, number, vector
+from .._lazy import import_reference
 from ..errors import ParameterError
 from ..linalg import as_finite_array
-from .inner_loop_model import InnerLoopModel
-from .prediction import PredictionModel, TranslationalModel
+from ..model.costs import terminal_cost
+from .prediction import PredictionModel
 
-#: the designs a problem (and a controller) accepts: the paper's, and the inner-loop-aware ones
-DESIGNS = (Design, FlightDesign)
+#: the designs a problem (and a controller) accepts: every design kind
+DESIGNS = (CertifiedDesign,)
 
 
-def model_for_design(design) -> PredictionModel:
-    """The prediction model a design is certified for: the paper's (1)-(3) with the design's gains
-    (:class:`~.prediction.TranslationalModel`) for a :class:`Design`, the inner-loop-aware model
-    with the design's LQR gain for a :class:`FlightDesign`."""
-    if isinstance(design, FlightDesign):
-        return InnerLoopModel.from_design(design)
-    return TranslationalModel(design.spec.vehicle, design.spec.gains)
+def model_for_design(design: CertifiedDesign) -> PredictionModel:
+    """The prediction model a design is certified for: the class its kind names
+    (``design.prediction_model``, e.g. the paper's (1)-(3) with the design's gains, or the
+    inner-loop-aware model with its LQR gain), built by ``from_design(design)``."""
+    if not isinstance(design, CertifiedDesign):
+        raise ParameterError(f"design={design!r} must be a certified design (Design, FlightDesign, ...)")
+    return import_reference(design.prediction_model).from_design(design)
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,7 +85,7 @@ class StateConstraints:
         return np.all(np.asarray(x) @ self.H.T <= self.h + tol, axis=-1)
 
 
-def check_terminal_set_in(design: Design, X: StateConstraints) -> None:
+def check_terminal_set_in(design: CertifiedDesign, X: StateConstraints) -> None:
     """Raise unless X_f ⊆ X (Remark 1): max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j."""
     s = design.terminal_set.support(X.H)
     bad = np.flatnonzero(s > X.h)
@@ -97,9 +102,9 @@ class NMPCProblem:
 
     Attributes
     ----------
-    design : Design
-        Certificate (P, δ) and spec (scheme, Q, R, vehicle, N); its matrices have the prediction
-        model's state dimension.
+    design : CertifiedDesign
+        Certificate (P, δ) and spec (scheme, Q, R, vehicle, N) of any design kind; its matrices
+        have the prediction model's state dimension.
     N : int
         Prediction horizon (defaults to ``design.spec.N``).
     state_constraints : StateConstraints or None
@@ -108,16 +113,16 @@ class NMPCProblem:
         The prediction model (:mod:`.prediction`); None: the design's (:func:`model_for_design`).
     """
 
-    design: Design
+    design: CertifiedDesign
     N: int | None = None
     state_constraints: StateConstraints | None = None
     model: PredictionModel | None = None
 
     def __post_init__(self):
+        if not isinstance(self.design, CertifiedDesign):
+            raise ParameterError(f"design={self.design!r} must be a certified design (Design, FlightDesign, ...)")
         N = self.design.spec.N if self.N is None else self.N
-        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-            raise ParameterError(f"N={N!r} must be an integer >= 1")
-        object.__setattr__(self, "N", int(N))
+        object.__setattr__(self, "N", integer("N", N, low=1))
         if self.model is None:
             object.__setattr__(self, "model", model_for_design(self.design))
         nx = self.model.nx
@@ -126,15 +131,10 @@ class NMPCProblem:
                 raise ParameterError(f"design {name} has shape {mat.shape}; the prediction model "
                                      f"{self.model.name!r} has {nx} states")
         X = self.state_constraints
-        if X is not None and isinstance(self.design, FlightDesign):
-            raise ParameterError("state_constraints are not supported with an inner-loop design: its X_f is "
-                                 "measured from a target that moves with the estimated bias, so Remark 1's "
-                                 "check X_f ⊆ X does not apply")
         if X is not None:
             if X.nx != nx:
                 raise ParameterError(f"state_constraints act on {X.nx} states; the prediction model has {nx}")
-            if self.terminal:
-                check_terminal_set_in(self.design, X)
+            self.design.check_state_constraints(X)
 
     @property
     def terminal(self) -> bool:
@@ -169,23 +169,29 @@ class NMPCProblem:
         """Level of X_f (33)."""
         return self.design.delta
 
+    def terminal_value(self, x_N, psi: float) -> float:
+        """F (9) of the prediction model's deviation at x(N): e(x_N)ᵀ P e(x_N) for NMPC-t (for the
+        paper's model e = x − x_e; the inner-loop model measures it from its offset-free target);
+        NaN for u-NMPC (no terminal cost).  The one definition of the reported terminal value."""
+        if not self.terminal:
+            return float("nan")
+        return float(terminal_cost(self.model.deviation(x_N, psi), self.P))
+
 
 def check_measurement(x, psi, nx: int = 6) -> tuple[np.ndarray, float]:
-    """Validate a measurement (x_k, ψ_k): x a finite vector of ``nx`` states, ψ a finite angle in
-    [−π, π] (Section II-A).  Raises :class:`ParameterError` naming what is wrong."""
+    """Validate a measurement (x_k, ψ_k): x a real finite vector of ``nx`` states (a complex or a
+    boolean array is refused, not cast), ψ a real finite angle in [−π, π] (Section II-A; a string
+    or a bool is not an angle).  Raises :class:`ParameterError` naming what is wrong."""
     try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ParameterError(f"x={x!r} is not a numeric state vector") from None
-    if arr.shape != (nx,):
-        raise ParameterError(f"x has shape {arr.shape}: expected ({nx},) = [x, y, z, vx, vy, vz]"
-                             if nx == 6 else f"x has shape {arr.shape}: expected ({nx},)")
-    if not np.isfinite(arr).all():
-        raise ParameterError(f"x={arr.tolist()} has non-finite entries (nan or inf)")
+        arr = vector("x", x, (nx,))
+    except ParameterError as exc:
+        if "shape" not in str(exc) or nx != 6:
+            raise
+        raise ParameterError(f"{exc} = [x, y, z, vx, vy, vz]") from None
     try:
-        p = float(psi)
-    except (TypeError, ValueError):
-        raise ParameterError(f"psi={psi!r} is not a number") from None
-    if not math.isfinite(p) or not -math.pi <= p <= math.pi:
+        p = number("psi", psi)
+    except ParameterError:
+        raise ParameterError(f"psi={psi!r} must be a real number: a finite yaw angle in [-π, π] rad") from None
+    if not -math.pi <= p <= math.pi:
         raise ParameterError(f"psi={psi!r} must be a finite yaw angle in [-π, π] rad")
     return arr, p

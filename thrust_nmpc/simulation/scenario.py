@@ -8,8 +8,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..certificates.design import Design
-from ..certificates.flight import FlightDesign
+from ..certificates.design_kind import CertifiedDesign
+from ..checks import integer, number
 from ..errors import ParameterError
 from ..linalg import as_finite_array
 from ..nmpc.problem import StateConstraints
@@ -24,9 +24,10 @@ class Scenario:
     Attributes
     ----------
     name : str
-    design : Design or FlightDesign
-        Certificate and spec (scheme, Q, R, N, P, δ); a FlightDesign selects the inner-loop-aware
-        prediction model.
+    design : CertifiedDesign
+        Certificate and spec (scheme, Q, R, N, P, δ) of any design kind
+        (:mod:`thrust_nmpc.certificates.design_kind`); the design names its prediction model (a
+        FlightDesign the inner-loop-aware one).
     x0 : array (6,)
     psi : float
         Yaw ψ [rad] of the nominal plant, constant (Section II-A).
@@ -42,7 +43,7 @@ class Scenario:
     """
 
     name: str
-    design: Design
+    design: CertifiedDesign
     x0: np.ndarray
     psi: float = 0.0
     steps: int = 60
@@ -52,15 +53,14 @@ class Scenario:
     description: str = ""
 
     def __post_init__(self):
-        if not isinstance(self.design, (Design, FlightDesign)):
-            raise ParameterError(f"design={self.design!r} must be a Design or a FlightDesign")
+        if not isinstance(self.design, CertifiedDesign):
+            raise ParameterError(f"design={self.design!r} must be a certified design (Design, FlightDesign, ...)")
         object.__setattr__(self, "x0", as_finite_array("x0", self.x0, (6,)))
-        if isinstance(self.steps, bool) or not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
-            raise ParameterError(f"steps={self.steps!r} must be an integer >= 1")
-        object.__setattr__(self, "steps", int(self.steps))
-        if isinstance(self.psi, bool) or not isinstance(self.psi, (int, float)) or not (
-                math.isfinite(self.psi) and -math.pi <= self.psi <= math.pi):
-            raise ParameterError(f"psi={self.psi!r} must be a yaw angle in [-π, π] rad")
+        object.__setattr__(self, "steps", integer("steps", self.steps, low=1))
+        try:
+            object.__setattr__(self, "psi", number("psi", self.psi, low=-math.pi, high=math.pi))
+        except ParameterError:
+            raise ParameterError(f"psi={self.psi!r} must be a yaw angle in [-π, π] rad") from None
         if not isinstance(self.settings, ControllerSettings):
             raise ParameterError(f"settings={self.settings!r} must be a ControllerSettings")
         if self.plant is not None and not isinstance(self.plant, PlantSettings):
