@@ -28,7 +28,7 @@ import numpy as np
 from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.model import step
 from thrust_nmpc.nmpc import Controller
-from thrust_nmpc.nmpc.backends import casadi_sqp as S
+from thrust_nmpc.nmpc.backends import stagewise_sqp as S
 from thrust_nmpc.simulation import RunOptions, run_closed_loop
 
 

@@ -180,8 +180,10 @@ def test_state_constraints(scen, mode):
 
 
 def test_unavailable_solver_message():
-    with pytest.raises(SolveError, match="not available"):
+    with pytest.raises(ParameterError, match="solver='no_such_solver_xyz' is not a known solver"):
         get_solver("no_such_solver_xyz")
+    with pytest.raises(SolveError, match="solver 'ipopt' is not available"):
+        get_solver("ipopt")
 
 
 def test_convergence_time_rules():

@@ -122,7 +122,7 @@ def test_array_dataclasses_compare_by_identity(table_iv, cls):
     make = {
         "Design": lambda: table_iv, "ControllerSpec": lambda: table_iv.spec,
         "Ellipsoid": lambda: table_iv.terminal_set,
-        "SolveResult": lambda: SolveResult(True, "optimal", 1, np.zeros((2, 3)), np.zeros((3, 6)), 0.0, 0.0, 0.0, 0.0),
+        "SolveResult": lambda: SolveResult(True, "optimal", 1, np.zeros((2, 3)), np.zeros((3, 6)), value=0.0),
         "HorizonCertificate": lambda: horizon_certificate(table_iv.spec.replace(N=12)),
         "Scenario": lambda: Scenario("s", table_iv, np.zeros(6)),
         "StateConstraints": lambda: StateConstraints(np.eye(6), np.ones(6)),

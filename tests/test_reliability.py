@@ -305,7 +305,8 @@ def test_3_sigint_in_rebuild_mode_is_not_lost(capfd):
 def test_4_acceptable_counts_the_same_on_every_path(s3):
     """Forced to end at IPOPT's acceptable level (tol unreachable, acceptable after one iteration):
     a success on the rebuild and both persistent IPOPT paths alike, the same closed loop."""
-    from thrust_nmpc.nmpc.result import SUCCESS, ipopt_status, status_from_name
+    from thrust_nmpc.nmpc.backends.ipopt import ipopt_status, status_from_name
+    from thrust_nmpc.nmpc.result import SUCCESS
     assert ipopt_status(1) == status_from_name("Solved_To_Acceptable_Level") == "acceptable" and "acceptable" in SUCCESS
     opts = {"tol": 1e-30, "acceptable_iter": 1}
     runs = {}
@@ -550,7 +551,7 @@ def test_16_uncertified_design_is_flagged(tmp_path, capsys):
 
 # ---------------------------------------------------------------- 17. rebuild + casadi_ipopt keeps a bounded cache
 def test_17_rebuild_casadi_cache_is_bounded(s3):
-    from thrust_nmpc.nmpc.backends.casadi import CasadiSolver
+    from thrust_nmpc.nmpc.backends.casadi_plugins import CasadiSolver
     ctrl = Controller(s3.design, ControllerSettings(mode="rebuild", solver="casadi_ipopt"))
     x = s3.x0
     for _ in range(4):

@@ -23,7 +23,7 @@ def test_scenarios_cli_bad_input(tmp_path, capsys):
     assert main(["7", "--out", str(tmp_path)]) == 2
     assert "scenario '7' is neither a file nor a packaged scenario" in capsys.readouterr().err
     assert main(["3", "--out", str(tmp_path), "--solver", "nope_solver"]) == 2
-    assert "not available" in capsys.readouterr().err
+    assert "solver='nope_solver' is not a known solver" in capsys.readouterr().err
 
 
 def test_thrust_nmpc_run_delegates(tmp_path):

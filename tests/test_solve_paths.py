@@ -1,15 +1,15 @@
 """Every solve path gives the same closed loop: each (mode, solver) pair of the registry — rebuild
 through SolverFactory, persistent PyNumero/cyipopt, the compiled CasADi backend (IPOPT, fatrop),
-the SQP with HPIPM (casadi_sqp) and another NL solver (ripopt) — and the backend registry itself."""
+the SQP with HPIPM (casadi_sqp) and another NL solver (ripopt); the registry itself: test_registry.py."""
 import numpy as np
 import pyomo.environ as pyo
 import pytest
 
 from thrust_nmpc.errors import ParameterError
 from thrust_nmpc.io import load_scenario, scenario_path
-from thrust_nmpc.nmpc import (Controller, ControllerSettings, NMPCProblem, SolveResult, build_model, plan,
-                              register_backend, registered_backends, set_measurement)
-from thrust_nmpc.nmpc.backends.casadi import CasadiSolver
+from thrust_nmpc.nmpc import Controller, ControllerSettings, NMPCProblem, SolveResult, build_model, plan, set_measurement
+from thrust_nmpc.nmpc.backends.casadi_plugins import CasadiSolver
+from thrust_nmpc.nmpc.registry import SolverBackend, register_backend
 from thrust_nmpc.simulation import RunOptions, run_closed_loop
 
 SOLVERS = ["cyipopt", "casadi_ipopt", "casadi_fatrop", "casadi_sqp", "ripopt"]
@@ -39,19 +39,6 @@ def test_every_mode_and_solver_gives_the_same_closed_loop(scen, reference, key, 
     assert np.linalg.norm(r.states[-1, :3] - r.states[0, :3]) > 0.02     # the vehicle moved
     assert scen[key].design.spec.vehicle.contains_input(r.inputs, tol=0.0).all()
     assert (r.log["u_projection"] <= 1e-7).all()           # fatrop relaxes bounds by ~1e-8
-
-
-def test_registry_backends():
-    reg = registered_backends()
-    assert reg[("persistent", "cyipopt")].endswith("PynumeroBackend")
-    assert reg[("persistent", "casadi_fatrop")].endswith("CompiledBackend")
-    assert reg[("persistent", "casadi_sqp")].endswith("casadi_sqp:SqpBackend")
-    assert reg[("persistent", "casadi_sqp_rti")].endswith("casadi_sqp:RtiBackend")
-    assert reg[("rebuild", "*")].endswith("RebuildBackend") and reg[("persistent", "*")].endswith("PyomoPersistentBackend")
-    with pytest.raises(ParameterError, match="already registered"):
-        register_backend("persistent", "cyipopt", lambda *a: None)
-    with pytest.raises(ParameterError, match="mode='realtime' is not one of"):
-        register_backend("realtime", "x", lambda *a: None)
 
 
 def test_persistent_long_horizon(scen):
@@ -133,7 +120,7 @@ class _OutsideU:
         N = self.problem.N
         u = np.tile(self.problem.design.spec.vehicle.u_e, (N, 1))
         u[0, 1] = self.problem.design.spec.vehicle.eps_c + type(self).gap
-        return SolveResult(True, "optimal", 1, u, np.zeros((N + 1, 6)), 0.0, float("nan"), 0.0, 0.0)
+        return SolveResult(True, "optimal", 1, u, np.zeros((N + 1, 6)), value=0.0)
 
 
 @pytest.mark.parametrize("gap,tolerance,expect", [(5e-8, 1e-7, "projected"), (5e-8, 0.0, "failed"),
@@ -143,7 +130,8 @@ def test_input_tolerance(scen, gap, tolerance, expect):
     logged); farther out, the solve counts as failed and nothing is returned."""
     from thrust_nmpc.errors import SolveError
     _OutsideU.gap = gap
-    register_backend("persistent", "stub_outside_U", _OutsideU, replace=True)
+    register_backend(SolverBackend(name="stub_outside_U", summary="a converged input outside U",
+                                   paths={"persistent": _OutsideU}), replace=True)
     ctrl = Controller(scen["3"].design, ControllerSettings(solver="stub_outside_U", input_tolerance=tolerance))
     eps = scen["3"].design.spec.vehicle.eps_c
     if expect == "failed":

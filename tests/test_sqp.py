@@ -6,17 +6,21 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from thrust_nmpc.certificates.design_kind import CertifiedDesign
 from thrust_nmpc.certificates.ellipsoid import Ellipsoid
 from thrust_nmpc.errors import ParameterError, SolveError
 from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.model.dynamics import acceleration
 from thrust_nmpc.model.local_controller import u_loc
 from thrust_nmpc.nmpc import Controller, NMPCProblem, NMPCSolver, StateConstraints
-from thrust_nmpc.nmpc.backends.casadi import FastCall
-from thrust_nmpc.nmpc.backends.casadi_sqp import RtiBackend, kkt_violation, qp_options
+from thrust_nmpc.nmpc.backends.casadi_rti import RtiBackend
+from thrust_nmpc.nmpc.backends.casadi_sqp import qp_options
+from thrust_nmpc.nmpc.backends.fastcall import FastCall
+from thrust_nmpc.nmpc.backends.hpipm import hpipm_status
+from thrust_nmpc.nmpc.backends.kkt import kkt_violation
 from thrust_nmpc.nmpc.defaults import HPIPM, HPIPM_HOT_ITER_MAX
 from thrust_nmpc.nmpc.prediction import TRANSLATIONAL_STATES, PredictionModel
-from thrust_nmpc.nmpc.result import RTI, STATUSES, SUCCESS, hpipm_status, succeeded
+from thrust_nmpc.nmpc.result import RTI, STATUSES, SUCCESS, succeeded
 from thrust_nmpc.simulation import RunOptions, Scenario, run_closed_loop
 
 
@@ -255,7 +259,7 @@ def test_nmpc_t_terminal_and_state_constraints_are_last_stage_rows(scen):
     ra, rb = a.solve(x), b.solve(x)
     assert ra.success and rb.success
     np.testing.assert_allclose(ra.u, rb.u, atol=1e-6)
-    assert ra.terminal_value <= d1.delta + 1e-9 and (ra.x[1:] @ H.T <= X.h + 1e-9).all()
+    assert pr.terminal_value(ra.x[-1], 0.0) <= d1.delta + 1e-9 and (ra.x[1:] @ H.T <= X.h + 1e-9).all()
 
 
 # ---------------------------------------------------------------------- nx-generic
@@ -304,15 +308,29 @@ class _Spec:
 
 
 @dataclass(frozen=True, eq=False)
-class _Design:
-    """The part of a Design an NMPCProblem reads, for a 7-state model."""
+class _Design(CertifiedDesign):
+    """A design kind of its own (the protocol's members), for a 7-state model; not certified."""
     spec: _Spec
     P: np.ndarray
     delta: float
+    prediction_model = "tests.test_sqp:LagModel"
+    default_solver = "casadi_sqp"
 
     @property
     def terminal_set(self):
         return Ellipsoid(self.P, self.delta)
+
+    def check_state_constraints(self, X):
+        pass
+
+    def audit(self, **sizes):
+        raise NotImplementedError("no audit for the test model")
+
+    def verdict(self, audit=None, N=None):
+        return False, "NOT CERTIFIED (a test model)"
+
+    def certificate_text(self, audit=None):
+        return "a 7-state test design"
 
 
 def _lag_problem(design, N):
@@ -455,7 +473,7 @@ def test_direct_path_falls_back_to_sqpmethod(scen):
     assert off.solve(scen["3"].x0).message == "Solve_Succeeded"
 
 
-@pytest.mark.parametrize("options,words", [({"direct": 1}, "direct=1 must be True or False"),
+@pytest.mark.parametrize("options,words", [({"direct": 1}, "direct=1 must be true or false"),
                                            ({"direct.max_qp": 0}, "direct.max_qp=0 must be an integer >= 1"),
                                            ({"direct.hot_iter_max": 2.5}, "direct.hot_iter_max=2.5 must be")])
 def test_direct_options(scen, options, words):

@@ -1,6 +1,8 @@
 """Lazy re-exports for package facades (PEP 562): a name is imported from its module when first
 used, so that importing a package (``import thrust_nmpc``, ``thrust_nmpc.nmpc``) loads nothing
-heavy — no Pyomo until an NMPC solver is built."""
+heavy — no Pyomo until an NMPC solver is built; and :func:`import_reference`, the one reading of
+the ``"module:attribute"`` references that registries keep instead of importing (the solver
+registry, the design kinds' prediction models)."""
 
 from __future__ import annotations
 
@@ -23,3 +25,15 @@ def lazy_exports(package: str, names: dict[str, str]):
         return sorted(set(names) | set(importlib.import_module(package).__dict__))
 
     return __getattr__, __dir__
+
+
+def import_reference(ref):
+    """The object a ``"module:attribute"`` (or ``"module:Class.attribute"``) string names, imported
+    now; anything else is returned as it is."""
+    if not isinstance(ref, str):
+        return ref
+    module, _, attr = ref.partition(":")
+    obj = importlib.import_module(module)
+    for part in attr.split(".") if attr else ():
+        obj = getattr(obj, part)
+    return obj

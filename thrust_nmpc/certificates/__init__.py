@@ -7,10 +7,10 @@ horizon (:mod:`.flight`) and their audit (:mod:`.flight_audit`).  numpy/scipy on
 imports Pyomo."""
 
 from .audit import AuditReport, CheckResult, audit_design, audit_margins
-from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate
 from .design import (SCHEMES, ControllerSpec, Design, certify, check_saturation_limits, contraction_rate,
                      design, gamma_matrix, horizon_bound, horizon_bound_array, largest_equal_saturation,
                      lyapunov_P, procedure_1, procedure_2, q_star, saturation_margins, terminal_radius_sq)
+from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate
 from .ellipsoid import Ellipsoid
 from .flight import FlightDesign, FlightSpec, certify_flight, certify_spec, flight_verdict
 from .flight_audit import audit_flight_design

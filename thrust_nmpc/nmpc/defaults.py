@@ -1,4 +1,5 @@
-"""The one set of solver defaults of the NMPC solve paths.
+"""The one set of solver defaults of the NMPC solve paths (each solver's registry entry,
+:class:`~thrust_nmpc.nmpc.registry.SolverBackend`, points at its function below).
 
 Every path solves to the same tolerance (1e-9) with IPOPT's bound relaxation off (so that u stays
 in U (4)); the warm-started paths add IPOPT's warm-start options; the compiled CasADi paths pass
@@ -11,13 +12,11 @@ dynamics, the input bounds and the terminal constraint to 1e-8 and is optimal to
 as a success on every path (:mod:`.result`).  Such ends happen on degenerate steps (inputs at
 their bounds with vanishing multipliers), where IPOPT's last digits converge slowly.
 
-The SQP paths (``casadi_sqp``, ``casadi_sqp_rti``; :mod:`.backends.casadi_sqp`) converge to 1e-8 in
-the primal infeasibility and the Lagrangian gradient (sqpmethod's own test, absolute, unscaled),
-with complementarity checked to 1e-8 by thrust_nmpc, on QPs that HPIPM solves to residuals of
-1e-10.  The QP residuals must be well below the SQP's: its multipliers are the last QP's, so its
-test cannot pass below the QP tolerance.  1e-8 keeps the closed loop within 2e-9 of IPOPT's on
-Scenarios 1-3 (``results/benchmark.md``) and takes one SQP iteration less than 1e-9 on Scenario 3
-(its warm start's gradient error falls 0.2 -> 8e-5 -> 6e-9 -> 7e-12 over the iterations).
+The SQP paths (``casadi_sqp``, ``casadi_sqp_rti``) converge to 1e-8 in the primal infeasibility
+and the Lagrangian gradient (sqpmethod's own test, absolute, unscaled), with complementarity
+checked to 1e-8 by thrust_nmpc, on QPs that HPIPM solves to residuals of 1e-10.  The QP residuals
+must be well below the SQP's: its multipliers are the last QP's, so its test cannot pass below
+the QP tolerance.  Why these values, and what the others cost: docs/solvers.md ("Tolerances").
 """
 
 from __future__ import annotations
@@ -55,22 +54,18 @@ FATROP = {"tol": 1e-9, "print_level": 0, "acceptable_iter": 10**9}
 SQP = {"max_iter": 50, "tol_pr": 1e-8, "tol_du": 1e-8, "min_step_size": 1e-16, "print_header": False,
        "print_iteration": False, "print_status": False, "print_time": False}
 #: HPIPM, the QP solver of the SQP paths (user options ``hpipm.NAME``): residual tolerances 1e-10
-#: (module doc), at most 50 interior-point iterations per QP, its "robust" mode.  "speed" (no
-#: iterative refinement) takes 20-25 % less time per QP on Scenarios 1-3 with the same closed
-#: loops, but on the 7-state test model (tests/test_sqp.py) its QPs with the exact Hessian lead the
-#: SQP to another, worse KKT point (V 0.846 instead of IPOPT's 0.827 at the third step): not the
-#: default (docs/solvers.md)
+#: (module doc), at most 50 interior-point iterations per QP, its "robust" mode (why not "speed":
+#: docs/solvers.md, "Tolerances")
 HPIPM = {"mode": "robust", "iter_max": 50, "res_g_max": 1e-10, "res_b_max": 1e-10, "res_d_max": 1e-10,
          "res_m_max": 1e-10}
 #: CasADi's HPIPM interface bounds every variable and replaces infinite bounds of the QP step by
-#: ±this (user option ``hpipm.inf``).  CasADi's default 1e8 makes HPIPM's residuals stall above
-#: 1e-10 (it ends at its iteration limit); 1e4 (m, m/s) is never active in a step of these NMPC
-#: problems, and a step that reaches it, or a multiplier on it, fails the convergence check.
+#: ±this (user option ``hpipm.inf``; why not CasADi's 1e8: docs/solvers.md); a step that reaches
+#: it, or a multiplier on it, fails the convergence check.
 HPIPM_INF = 1e4
 #: Hessian of the SQP paths: "exact" (regularised only when a solve fails with it), "convexified"
-#: or "gauss-newton" (:mod:`.backends.casadi_sqp`; user option ``hessian``)
+#: or "gauss-newton" (:mod:`.backends.sqp_options`; user option ``hessian``)
 SQP_HESSIAN = "exact"
-#: the converged SQP's warm steps by the direct HPIPM SQP (:class:`~.backends.casadi_sqp.StagewiseSQP`:
+#: the converged SQP's warm steps by the direct HPIPM SQP (:class:`~.backends.stagewise_sqp.StagewiseSQP`:
 #: HPIPM called directly, hot-started QPs), sqpmethod for cold starts and when it does not converge
 #: (user option ``direct``)
 SQP_DIRECT = True
@@ -91,11 +86,27 @@ def ipopt_options(warm: bool, user: dict | None = None) -> dict:
     return {**IPOPT, **IPOPT_QUIET, **(IPOPT_WARM if warm else {}), **(user or {})}
 
 
-def solverfactory_options(solver: str, user: dict | None = None) -> dict:
-    """Options given to ``SolverFactory(solver)``: IPOPT's defaults for the IPOPT interfaces
-    (``ipopt`` has no ``print_level``/``sb`` through the shell), nothing for other solvers."""
-    if solver == "cyipopt":
-        return ipopt_options(False, user)
-    if solver == "ipopt":
-        return {**IPOPT, **(user or {})}
-    return dict(user or {})
+def ipopt_defaults(mode: str) -> dict:
+    """IPOPT's options through cyipopt and CasADi (``cyipopt``, ``casadi_ipopt``): warm-started in
+    persistent mode, cold in rebuild mode."""
+    return ipopt_options(mode == "persistent")
+
+
+def ipopt_shell_defaults(mode: str) -> dict:
+    """IPOPT's options through its executable (``ipopt``: no ``print_level``/``sb`` through the shell)."""
+    return dict(IPOPT)
+
+
+def fatrop_defaults(mode: str) -> dict:
+    """fatrop's options, in the users' names (``fatrop.NAME``)."""
+    return {f"fatrop.{k}": v for k, v in FATROP.items()}
+
+
+def sqp_defaults(mode: str = "persistent") -> dict:
+    """The SQP paths' options, in the users' names: sqpmethod's (``sqp.NAME``), HPIPM's
+    (``hpipm.NAME``) and thrust_nmpc's own (``hessian``, ``tol_compl``, ``rti.max_defect``,
+    ``direct``, ``direct.max_qp``, ``direct.hot_iter_max``)."""
+    return {**{f"sqp.{k}": v for k, v in SQP.items()}, **{f"hpipm.{k}": v for k, v in HPIPM.items()},
+            "hpipm.inf": HPIPM_INF, "hessian": SQP_HESSIAN, "tol_compl": SQP_COMPLEMENTARITY,
+            "rti.max_defect": RTI_MAX_DEFECT, "direct": SQP_DIRECT, "direct.max_qp": SQP_DIRECT_MAX_QP,
+            "direct.hot_iter_max": HPIPM_HOT_ITER_MAX}

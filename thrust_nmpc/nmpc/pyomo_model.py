@@ -34,8 +34,8 @@ def build_model(problem: NMPCProblem, x0, psi: float = 0.0, yaw_variable: bool =
     """
     d = problem.design
     veh = problem.vehicle
-    model = problem.model
-    N, nx, nu = problem.N, model.nx, model.nu
+    prediction = problem.model
+    N, nx, nu = problem.N, prediction.nx, prediction.nu
     x0 = as_finite_array("x0", x0, (nx,))
     m = pyo.ConcreteModel(name=f"{d.spec.scheme} N={N}")
     m.I = pyo.RangeSet(0, N)
@@ -55,12 +55,12 @@ def build_model(problem: NMPCProblem, x0, psi: float = 0.0, yaw_variable: bool =
                   initialize=lambda _, i, l: float(U_guess[i, l]))
     m.x = pyo.Var(m.I, m.J, initialize=lambda _, i, j: float(X_guess[i, j]))
     m.initial = pyo.Constraint(m.J, rule=lambda m_, j: m_.x[0, j] == m_.x0[j])
-    model.pyomo_dynamics(m)
+    prediction.pyomo_dynamics(m)
 
     # ℓ (8) and F (9) of the model's deviations (x(i) − x_e, u(i) − u_e for the paper's model)
-    ex = model.pyomo_state_deviation
+    ex = prediction.pyomo_state_deviation
     no_ref = np.zeros(nu)
-    running = sum(stage_cost(ex(m, i), model.pyomo_input_deviation(m, i), problem.Q, problem.R, no_ref)
+    running = sum(stage_cost(ex(m, i), prediction.pyomo_input_deviation(m, i), problem.Q, problem.R, no_ref)
                   for i in range(N))
     if problem.terminal:
         m.terminal_value = pyo.Expression(expr=terminal_cost(ex(m, N), problem.P))

@@ -14,7 +14,7 @@ m(w) is evaluated on a grid of (φ, θ) with spacings s_φ, s_θ and lowered by 
 left side is a lower bound and a positive gap is a proof (up to floating point) that involves no
 NLP solver.
 
-**The inner-loop-aware model** (:mod:`.inner_loop_model`, issue 10) has the same structure one
+**The inner-loop-aware model** (:mod:`.inner_loop_model`) has the same structure one
 level down (:func:`affine_structure`): one sample is affine in the state, the set-points s and the
 accelerations a_ψ(y_n) at its quadrature nodes,
 
@@ -90,17 +90,6 @@ def thrust_directions_box(phi_range, theta_range, psi: float, n: int = GRID) -> 
                   np.cos(phi) * np.sin(theta) * s - np.sin(phi) * c,
                   np.cos(phi) * np.cos(theta)])
     return d, float(a[1] - a[0]), float(b[1] - b[0])
-
-
-def stage_matrices(N: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """A^N and the stack of B_i = A^{N−1−i} B, i = 0..N−1 (N, 6, 3), of model (1)."""
-    A, B = state_matrix(dt), input_matrix(dt)
-    Bs = np.empty((N, 6, 3))
-    Ai = np.eye(6)
-    for i in range(N - 1, -1, -1):
-        Bs[i] = Ai @ B
-        Ai = A @ Ai
-    return Ai, Bs
 
 
 @dataclass(frozen=True, eq=False)

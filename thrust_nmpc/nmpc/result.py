@@ -12,12 +12,14 @@ the failure policy of :class:`~thrust_nmpc.nmpc.controller.Controller` handles; 
 solve is never applied.
 
 Statuses are normalised names (:data:`STATUSES`) so that logs and tables compare across paths; the
-solver's own words are kept in ``message``.
+solver's own words are kept in ``message``.  Each solver's own codes or names map onto them in the
+``statuses`` of its registry entry (:class:`~thrust_nmpc.nmpc.registry.SolverBackend`; e.g.
+:data:`~thrust_nmpc.nmpc.backends.ipopt.RETURN_CODES`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
@@ -30,85 +32,11 @@ STATUSES = ("optimal", "acceptable", "infeasible", "max_iterations", "max_time",
             "restoration_failed", "numerical_error", "invalid_option", "stopped", "error", "crashed",
             "not_available", RTI)
 
-#: IPOPT's ApplicationReturnStatus codes -> normalised status
-IPOPT_CODES = {
-    0: "optimal", 1: "acceptable", 2: "infeasible", 3: "numerical_error", 4: "diverging", 5: "stopped",
-    6: "acceptable", -1: "max_iterations", -2: "restoration_failed", -3: "numerical_error",
-    -4: "max_time", -5: "max_time", -10: "error", -11: "error", -12: "invalid_option",
-    -13: "numerical_error", -100: "error", -101: "error", -102: "error", -199: "error",
-}
-
-#: IPOPT's return-status names (as CasADi reports them) -> normalised status
-IPOPT_NAMES = {
-    "Solve_Succeeded": "optimal", "Solved_To_Acceptable_Level": "acceptable",
-    "Infeasible_Problem_Detected": "infeasible", "Search_Direction_Becomes_Too_Small": "numerical_error",
-    "Diverging_Iterates": "diverging", "User_Requested_Stop": "stopped", "Feasible_Point_Found": "acceptable",
-    "Maximum_Iterations_Exceeded": "max_iterations", "Restoration_Failed": "restoration_failed",
-    "Error_In_Step_Computation": "numerical_error", "Maximum_CpuTime_Exceeded": "max_time",
-    "Maximum_WallTime_Exceeded": "max_time", "Not_Enough_Degrees_Of_Freedom": "error",
-    "Invalid_Problem_Definition": "error", "Invalid_Option": "invalid_option",
-    "Invalid_Number_Detected": "numerical_error", "Unrecoverable_Exception": "error",
-    "NonIpopt_Exception_Thrown": "error", "Insufficient_Memory": "error", "Internal_Error": "error",
-}
-
-
-#: HPIPM's return codes (d_ocp_qp_ipm_solve) -> normalised status
-HPIPM_CODES = {0: "optimal", 1: "max_iterations", 2: "numerical_error", 3: "numerical_error"}
-
 
 def succeeded(status: str, realtime: bool = False) -> bool:
     """The success rule (module doc): ``status`` in :data:`SUCCESS`, or — on a real-time backend
     only — the RTI status."""
     return status in SUCCESS or (realtime and status == RTI)
-
-
-def hpipm_status(code) -> str:
-    """Normalised status of an HPIPM return code (2: minimum step length, 3: NaN in the iterates)."""
-    try:
-        return HPIPM_CODES.get(int(code), "error")
-    except (TypeError, ValueError):
-        return "error"
-
-
-#: fatrop's IpSolverReturnFlag (its C++ ``enum class``, in order) -> (name, normalised status).  fatrop's
-#: own acceptable point is not the success rule's acceptable level (IPOPT's, tightened): a failure.
-FATROP_CODES = {
-    0: ("Success", "optimal"), 1: ("MaxIterExceeded", "max_iterations"), 2: ("StopAtTinyStep", "numerical_error"),
-    3: ("StopAtAcceptablePoint", "error"), 4: ("LocalInfeasibility", "infeasible"),
-    5: ("FeasiblePointFound", "restoration_failed"), 6: ("DivergingIterates", "diverging"),
-    7: ("ErrorInStepComputation", "numerical_error"), 8: ("InvalidOption", "invalid_option"),
-    9: ("InternalError", "error"), 10: ("Unknown", "error"),
-}
-
-
-def fatrop_status(code) -> tuple[str, str]:
-    """(fatrop's name of its return flag, normalised status); an unknown flag is an error."""
-    try:
-        return FATROP_CODES[int(code)]
-    except (KeyError, TypeError, ValueError):
-        return (f"return flag {code!r}", "error")
-
-
-def ipopt_status(code: int) -> str:
-    """Normalised status of an IPOPT return code."""
-    return IPOPT_CODES.get(int(code), "error")
-
-
-def status_from_name(name: str, success_flag: bool | None = None) -> str:
-    """Normalised status of a solver's return-status name (IPOPT names, fatrop's, CasADi's).
-    Unknown names count as "optimal" only when ``success_flag`` is True."""
-    if name in IPOPT_NAMES:
-        return IPOPT_NAMES[name]
-    low = name.lower()
-    if "acceptable" in low:
-        return "acceptable"
-    if "infeasib" in low:
-        return "infeasible"
-    if "max" in low and "iter" in low:
-        return "max_iterations"
-    if success_flag:
-        return "optimal"
-    return "error"
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,12 +51,10 @@ class SolveResult:
         Normalised status (:data:`STATUSES`).
     iterations : int
         Solver iterations (-1 when the solver does not say).
-    u, x : arrays (N, 3), (N+1, 6)
+    u, x : arrays (N, nu), (N+1, nx)
         The plan u*(·|k), x*(·|k); meaningful only when ``success``.
     value : float
-        V_N(x_k), the objective (NaN unless ``success``).
-    terminal_value : float
-        x*(N|k)ᵀ P x*(N|k) for NMPC-t (NaN otherwise).
+        V_N(x_k), the objective (NaN unless ``success``); keyword-only, as the fields below.
     prepare_s : float
         Wall time spent before the solver call: building the model (rebuild mode), or writing the
         measurement and the warm start into a persistent model.
@@ -136,6 +62,11 @@ class SolveResult:
         Wall time of the solver call.
     message : str
         The solver's own words.
+
+    The terminal cost F(x*(N|k)) (9) is not a field: it is the problem's
+    (:meth:`~thrust_nmpc.nmpc.problem.NMPCProblem.terminal_value`), of the prediction model's
+    deviation, computed by the :class:`~thrust_nmpc.nmpc.controller.Controller` for its
+    :class:`~thrust_nmpc.nmpc.controller.StepInfo`.
     """
 
     success: bool
@@ -143,13 +74,13 @@ class SolveResult:
     iterations: int
     u: np.ndarray
     x: np.ndarray
-    value: float
-    terminal_value: float
-    prepare_s: float
-    solve_s: float
+    _: KW_ONLY
+    value: float = float("nan")
+    prepare_s: float = 0.0
+    solve_s: float = 0.0
     message: str = ""
 
     def failed(self, status: str, message: str) -> "SolveResult":
         """A copy marked as failed (e.g. the input lies outside U by more than the tolerance)."""
-        return SolveResult(False, status, self.iterations, self.u, self.x, float("nan"), float("nan"),
-                           self.prepare_s, self.solve_s, message)
+        return SolveResult(False, status, self.iterations, self.u, self.x, prepare_s=self.prepare_s,
+                           solve_s=self.solve_s, message=message)

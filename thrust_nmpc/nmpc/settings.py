@@ -7,17 +7,15 @@ and :meth:`ControllerSettings.replace` override single fields.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields, replace
 
-import numpy as np
-
+from ..checks import choice, integer, number, text
 from ..errors import ParameterError
 from .estimator import estimator_settings
+from .registry import MODES
 
 LAWS = ("nmpc", "local")
 POLICIES = ("raise", "local", "shift")
-MODES = ("rebuild", "persistent")
 
 
 @dataclass(frozen=True)
@@ -29,17 +27,22 @@ class ControllerSettings:
     feedback-linearisation law u_loc (22) alone (saturated onto U where it leaves it)."""
 
     solver: str = "cyipopt"
-    """Solver name: anything ``pyomo.environ.SolverFactory`` knows, or a registered backend's
-    (``casadi_ipopt``, ``casadi_fatrop``); see :mod:`thrust_nmpc.nmpc.registry`."""
+    """Solver name: a backend of :mod:`thrust_nmpc.nmpc.registry` (``cyipopt``, ``ipopt``,
+    ``ripopt``, ``casadi_ipopt``, ``casadi_fatrop``, ``casadi_sqp``, ``casadi_sqp_rti``, or one a
+    user registered; docs/solvers.md) or any other name ``pyomo.environ.SolverFactory`` knows.  A
+    name neither knows is refused when the controller is built
+    (:func:`~thrust_nmpc.nmpc.registry.check_solver`)."""
 
     mode: str = "persistent"
     """``"persistent"``: one model per controller, measurements written into it, warm-started
     from the shifted previous plan (real time); ``"rebuild"``: a new Pyomo model every step (the
-    paper's way, kept to compare with its computing times)."""
+    paper's way, kept to compare with its computing times).  The one default mode of every solve
+    path (:class:`~thrust_nmpc.nmpc.solver.NMPCSolver` takes it from here)."""
 
     solver_options: dict = field(default_factory=dict)
     """Solver options merged over thrust_nmpc's defaults (:mod:`thrust_nmpc.nmpc.defaults`), e.g.
-    ``{"tol": 1e-10}``; fatrop's are named ``fatrop.NAME``."""
+    ``{"tol": 1e-10}``; fatrop's are named ``fatrop.NAME``, the SQP paths' ``sqp.NAME``,
+    ``hpipm.NAME`` and their own (docs/solvers.md); checked when the controller is built."""
 
     on_failure: str = "raise"
     """What a step does when the solve fails (:mod:`thrust_nmpc.nmpc.result`): ``"raise"`` a
@@ -71,12 +74,9 @@ class ControllerSettings:
     defaults; must stay empty for the paper's model, whose state is the measurement."""
 
     def __post_init__(self):
-        if self.law not in LAWS:
-            raise ParameterError(f"law={self.law!r} is not one of {LAWS}")
-        if not isinstance(self.solver, str) or not self.solver.strip():
-            raise ParameterError(f"solver={self.solver!r} must be a solver name (e.g. 'cyipopt')")
-        if self.mode not in MODES:
-            raise ParameterError(f"mode={self.mode!r} is not one of {MODES}")
+        choice("law", self.law, LAWS)
+        text("solver", self.solver)
+        choice("mode", self.mode, MODES)
         if not isinstance(self.solver_options, dict) or not all(isinstance(k, str) for k in self.solver_options):
             raise ParameterError(f"solver_options={self.solver_options!r} must be a mapping of option names to values")
         object.__setattr__(self, "solver_options", dict(self.solver_options))
@@ -84,22 +84,15 @@ class ControllerSettings:
             raise ParameterError(f"estimator={self.estimator!r} must be a mapping of noise levels")
         estimator_settings(self.estimator)               # validates keys and values
         object.__setattr__(self, "estimator", dict(self.estimator))
-        if self.on_failure not in POLICIES:
-            raise ParameterError(f"on_failure={self.on_failure!r} is not one of {POLICIES}")
-        tol = self.input_tolerance
-        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol < 0:
-            raise ParameterError(f"input_tolerance={tol!r} must be a finite number >= 0")
-        d = self.delay_steps
-        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 0:
-            raise ParameterError(f"delay_steps={d!r} must be an integer >= 0")
-        object.__setattr__(self, "delay_steps", int(d))
-        r = self.restarts
-        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
-            raise ParameterError(f"restarts={r!r} must be an integer >= 0")
-        object.__setattr__(self, "restarts", int(r))
-        N = self.horizon
-        if N is not None and (isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1):
-            raise ParameterError(f"horizon={N!r} must be an integer >= 1 (or None: the design's N)")
+        choice("on_failure", self.on_failure, POLICIES)
+        object.__setattr__(self, "input_tolerance", number("input_tolerance", self.input_tolerance, low=0.0))
+        object.__setattr__(self, "delay_steps", integer("delay_steps", self.delay_steps, low=0))
+        object.__setattr__(self, "restarts", integer("restarts", self.restarts, low=0))
+        if self.horizon is not None:
+            try:
+                object.__setattr__(self, "horizon", integer("horizon", self.horizon, low=1))
+            except ParameterError as exc:
+                raise ParameterError(f"{exc} (or None: the design's N)") from None
 
     def replace(self, **changes) -> "ControllerSettings":
         """A copy with some fields changed (validated again); an unknown field is an error."""

@@ -20,25 +20,48 @@ and keeps the lowest value (the horizon-certificate validation needs the global 
 
 from __future__ import annotations
 
-from ..errors import ParameterError
+from ..checks import integer
 from .problem import NMPCProblem, check_measurement
 from .reachability import infeasibility_certificate
-from .registry import MODES, make_backend
+from .registry import make_backend
 from .result import SolveResult
+from .settings import ControllerSettings
 from .warmstart import cold_start, perturbed_start
 
-__all__ = ["NMPCSolver", "MODES"]
+__all__ = ["NMPCSolver"]
+
+_DEFAULTS = ControllerSettings()
 
 
 class NMPCSolver:
-    """Solves ``problem`` with ``solver`` in ``mode`` ("rebuild" or "persistent")."""
+    """Solves ``problem`` with the solver named ``solver`` in ``mode`` (:data:`~.registry.MODES`).
 
-    def __init__(self, problem: NMPCProblem, solver: str = "cyipopt", options: dict | None = None,
-                 mode: str = "rebuild", restarts: int = 0):
-        if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
-            raise ParameterError(f"restarts={restarts!r} must be an integer >= 0")
-        self.problem, self.solver, self.mode, self.restarts = problem, solver, mode, restarts
-        self.backend = make_backend(problem, solver, dict(options or {}), mode)
+    ``solver``, ``options`` and ``mode`` default to those of :class:`~.settings.ControllerSettings`
+    (the one source of the defaults: ``cyipopt``, persistent); ``restarts`` to 0 (the bare solver
+    does not restart unless asked; a :class:`~.controller.Controller` passes ``settings.restarts``).
+
+    Picklable and deep-copyable: the copy builds its own backend from the same problem, solver,
+    options and mode (solver objects hold compiled code and C pointers, which cannot be copied);
+    it starts without a warm start (its first solve is a cold start, as after :meth:`reset`).
+    """
+
+    def __init__(self, problem: NMPCProblem, solver: str | None = None, options: dict | None = None,
+                 mode: str | None = None, restarts: int = 0):
+        self.restarts = integer("restarts", restarts, low=0)
+        self.problem = problem
+        #: the solver's name (a key of :mod:`.registry`, or a ``SolverFactory`` name)
+        self.solver_name = _DEFAULTS.solver if solver is None else solver
+        self.mode = _DEFAULTS.mode if mode is None else mode
+        self.options = dict(_DEFAULTS.solver_options if options is None else options)
+        #: the solve path (:class:`~.registry.SolvePath`) of (mode, solver)
+        self.backend = make_backend(problem, self.solver_name, self.options, self.mode)
+
+    def __getstate__(self) -> dict:
+        return {"problem": self.problem, "solver_name": self.solver_name, "options": self.options,
+                "mode": self.mode, "restarts": self.restarts}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["problem"], state["solver_name"], state["options"], state["mode"], state["restarts"])
 
     @property
     def name(self) -> str:
@@ -89,8 +112,8 @@ class NMPCSolver:
             return res
         message = "; ".join(m for m in [res.message, *notes] if m)
         return SolveResult(res.success, res.status, sum(max(r.iterations, 0) for r in attempts), res.u, res.x,
-                           res.value, res.terminal_value, sum(r.prepare_s for r in attempts),
-                           sum(r.solve_s for r in attempts), message)
+                           value=res.value, prepare_s=sum(r.prepare_s for r in attempts),
+                           solve_s=sum(r.solve_s for r in attempts), message=message)
 
     def solve_multistart(self, x, psi: float = 0.0, starts: int = 4) -> tuple[SolveResult, list[SolveResult]]:
         """The lowest-value successful solve over the cold start and ``starts`` perturbed starts;

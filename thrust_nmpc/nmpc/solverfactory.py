@@ -1,19 +1,19 @@
-"""Pyomo's ``SolverFactory`` as the paths that go through it use it: availability with a message
-saying how to get a solver, thrust_nmpc's default options, and one way to solve a model, classify
-the outcome (:mod:`.result`) and load the solution only when the solve succeeded."""
+"""Pyomo's ``SolverFactory`` as the paths that go through it use it (rebuild mode, the generic
+persistent path): one way to get a solver — its registry entry's plugin loaded, availability
+checked with the entry's install hint, the user's options checked and merged over thrust_nmpc's
+defaults (:mod:`.registry`) — and one way to solve a model, classify the outcome (:mod:`.result`)
+and load the solution only when the solve succeeded."""
 
 from __future__ import annotations
 
-import importlib
 import logging
 
 import pyomo.environ as pyo
 from pyomo.opt import TerminationCondition as TC
 
-from ..errors import SolveError
-from .backends.options import validated_options
-from .defaults import solverfactory_options
-from .result import SUCCESS, ipopt_status
+from .._lazy import import_reference
+from .registry import backend_entry, check_solver
+from .result import SUCCESS
 
 
 class _NoSolveTraceback(logging.Filter):
@@ -27,21 +27,9 @@ class _NoSolveTraceback(logging.Filter):
 
 logging.getLogger("pyomo.contrib.pynumero.algorithms.solvers.cyipopt_solver").addFilter(_NoSolveTraceback())
 
-HINTS = {
-    "casadi_ipopt": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (or pip install casadi).",
-    "casadi_fatrop": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (or pip install casadi).",
-    "casadi_sqp": "install the casadi extra: pip install 'thrust_nmpc[casadi]' (CasADi with sqpmethod and HPIPM).",
-    "cyipopt": "SolverFactory('cyipopt') needs the cyipopt module (pip install cyipopt-wheels) and PyNumero's "
-               "ASL library: run `bash tools/setup_env.sh` (or `make setup`).",
-    "ripopt": "pip install pyomo-ripopt (an NL-file solver binary for SolverFactory).",
-    "ipopt": "there is no ipopt executable on PyPI or Debian here; use --solver cyipopt, or install an "
-             "ipopt binary on PATH.",
-}
-#: modules whose import registers a solver name with SolverFactory
-PLUGINS = {"ripopt": "pyomo_ripopt", "casadi_ipopt": "thrust_nmpc.nmpc.backends.casadi",
-           "casadi_fatrop": "thrust_nmpc.nmpc.backends.casadi", "casadi_sqp": "thrust_nmpc.nmpc.backends.casadi_sqp"}
-
-_TERMINATION = {
+#: Pyomo's TerminationCondition -> normalised status (the status map of the solvers without their
+#: own: :data:`~.registry.SOLVERFACTORY`)
+TERMINATION = {
     TC.optimal: "optimal", TC.locallyOptimal: "optimal", TC.globallyOptimal: "optimal",
     TC.maxIterations: "max_iterations", TC.maxTimeLimit: "max_time", TC.maxEvaluations: "max_iterations",
     TC.infeasible: "infeasible", TC.infeasibleOrUnbounded: "infeasible",
@@ -51,30 +39,28 @@ _TERMINATION = {
 }
 
 
-def get_solver(name: str, options: dict | None = None):
-    """``SolverFactory(name)`` with thrust_nmpc's defaults merged under ``options``, or a
-    :class:`SolveError` saying how to get the solver; ``options`` are checked first
-    (:func:`~.backends.options.validated_options`: a :class:`ParameterError` names a bad one)."""
-    plugin = PLUGINS.get(name)
-    if plugin is not None:
-        try:
-            importlib.import_module(plugin)
-        except ImportError:
-            pass
-    try:
-        opt = pyo.SolverFactory(name)
-    except Exception as exc:  # pragma: no cover - pyomo raises on unknown plugins in some versions
-        raise SolveError(f"solver {name!r} is unknown to Pyomo's SolverFactory: {exc}") from None
-    try:
-        ok = bool(opt.available(exception_flag=False))
-    except Exception:
-        ok = False
-    if not ok:
-        hint = HINTS.get(name, "install it so that pyomo.environ.SolverFactory(name).available() is True.")
-        raise SolveError(f"solver {name!r} is not available: {hint}")
-    options = validated_options(name, options)
+def cyipopt_iterations(counter: dict) -> dict:
+    """The ``solve`` keyword of Pyomo's cyipopt interface that counts IPOPT's iterations into
+    ``counter["n"]`` (its results carry no iteration count)."""
+    def cb(nlp, problem, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
+           regularization_size, alpha_du, alpha_pr, ls_trials):   # Pyomo >= 6.8 inspects the arity
+        counter["n"] = int(iter_count)
+        return True
+    return {"intermediate_callback": cb}
+
+
+def get_solver(name: str, options: dict | None = None, mode: str = "rebuild"):
+    """``SolverFactory(name)`` for a path of ``mode``, with thrust_nmpc's defaults merged under
+    ``options``, or a :class:`SolveError` saying how to get the solver; ``options`` are checked first
+    (a :class:`ParameterError` names a bad one).  Everything comes from the solver's registry entry
+    (:func:`~.registry.backend_entry`)."""
+    check_solver(name, mode)
+    entry = backend_entry(name)
+    entry.load_plugin()
+    opt = pyo.SolverFactory(name)
+    user = entry.check_options(options or {})
     store = opt.config.options if hasattr(opt, "config") and hasattr(opt.config, "options") else opt.options
-    for k, v in solverfactory_options(name, options).items():
+    for k, v in {**entry.default_options(mode), **user}.items():
         store[k] = v
     return opt
 
@@ -85,13 +71,8 @@ def solve_model(opt, solver: str, model) -> tuple[bool, str, int, str]:
     Returns (success, normalised status, iterations, message).  A solver that raises is reported as
     status "crashed" with the exception's text, never propagated and never used."""
     count = {"n": -1}
-    kwargs = {}
-    if solver == "cyipopt":
-        def cb(nlp, problem, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
-               regularization_size, alpha_du, alpha_pr, ls_trials):   # Pyomo >= 6.8 inspects the arity
-            count["n"] = int(iter_count)
-            return True
-        kwargs["intermediate_callback"] = cb
+    entry = backend_entry(solver)
+    kwargs = import_reference(entry.iteration_hook)(count) if entry.iteration_hook is not None else {}
     try:
         res = opt.solve(model, load_solutions=False, **kwargs)
     except Exception as exc:
@@ -99,10 +80,14 @@ def solve_model(opt, solver: str, model) -> tuple[bool, str, int, str]:
     message = getattr(res.solver, "message", "") or ""
     message = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
     message = message.replace("\\x3a", ":")          # the NL/SOL interface escapes ':' in solver messages
-    if solver == "cyipopt" and getattr(res.solver, "return_code", None) is not None:
-        status = ipopt_status(res.solver.return_code)
+    # the solver's own return code, when its Pyomo interface gives one (cyipopt: IPOPT's), read with
+    # the solver's own status map; otherwise Pyomo's termination condition
+    code = getattr(res.solver, "return_code", None)
+    own = entry.statuses is not None and import_reference(entry.statuses) is not TERMINATION
+    if own and isinstance(code, int) and not isinstance(code, bool):
+        status = entry.status(code)
     else:
-        status = _TERMINATION.get(res.solver.termination_condition, "error")
+        status = TERMINATION.get(res.solver.termination_condition, "error")
     success = status in SUCCESS
     if success:
         try:

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..checks import integer
+
 
 def shift_sequence(seq: np.ndarray) -> np.ndarray:
     """Stage-wise sequence shifted by one stage, its last entry repeated (axis 0)."""
@@ -53,8 +55,7 @@ def perturbed_start(problem, x0: np.ndarray, psi: float, attempt: int) -> tuple[
     of the symmetric subspace where the gradient across it vanishes; such points are often saddles
     (a tilt that lowers the vertical thrust at a thrust closer to g is cheaper in (8)), where IPOPT
     converges slowly or stops.  The dither starts the solver off that subspace."""
-    if attempt < 1:
-        raise ValueError("attempt must be >= 1")
+    integer("attempt", attempt, low=1)
     model = problem.model
     veh = model.vehicle
     X, U = cold_start(problem, x0, psi)

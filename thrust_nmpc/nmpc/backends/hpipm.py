@@ -54,10 +54,11 @@ SOL_FIELDS = {
     "lam_lb": lambda nx, nu, nb, ng, nx1: nb, "lam_ub": lambda nx, nu, nb, ng, nx1: nb,
     "lam_lg": lambda nx, nu, nb, ng, nx1: ng, "lam_ug": lambda nx, nu, nb, ng, nx1: ng,
 }
-#: HPIPM's modes (``enum hpipm_mode``)
-MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
-#: HPIPM's return status (``enum hpipm_status``)
-STATUS = {0: "success", 1: "max_iter", 2: "min_step", 3: "nan_sol", 4: "incons_eq"}
+#: HPIPM's interior-point modes (``enum hpipm_mode``; the option ``hpipm.mode``)
+IPM_MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
+#: HPIPM's return status (``enum hpipm_status``: success, max_iter, min_step, nan_sol, incons_eq)
+#: -> normalised status (:mod:`..result`)
+RETURN_STATUS = {0: "optimal", 1: "max_iterations", 2: "numerical_error", 3: "numerical_error", 4: "infeasible"}
 #: IPM options of ``d_ocp_qp_ipm_arg_set``: integer ones (the others are doubles)
 INT_OPTIONS = {"iter_max", "warm_start", "pred_corr", "cond_pred_corr", "ric_alg", "comp_dual_sol_eq",
                "comp_res_exit", "comp_res_pred", "split_step", "var_init_scheme", "t_lam_min", "t0_init",
@@ -68,6 +69,15 @@ DOUBLE_OPTIONS = {"alpha_min", "mu0", "tol_stat", "tol_eq", "tol_ineq", "tol_com
 CASADI_NAMES = {"res_g_max": "tol_stat", "res_b_max": "tol_eq", "res_d_max": "tol_ineq", "res_m_max": "tol_comp"}
 
 _LIB = None
+
+
+def hpipm_status(code) -> str:
+    """Normalised status of an HPIPM return code (2: minimum step length, 3: NaN in the iterates,
+    4: inconsistent equalities); an unknown code is an error."""
+    try:
+        return RETURN_STATUS.get(int(code), "error")
+    except (TypeError, ValueError):
+        return "error"
 
 
 class _DVec(ctypes.Structure):
@@ -167,8 +177,8 @@ class OcpQP:
 
     def __init__(self, dims: OcpDims, mode: str = "robust", options: dict | None = None,
                  masks: dict | None = None):
-        if mode not in MODES:
-            raise ValueError(f"HPIPM mode {mode!r} is not one of {tuple(MODES)}")
+        if mode not in IPM_MODES:
+            raise ValueError(f"HPIPM mode {mode!r} is not one of {tuple(IPM_MODES)}")
         lib = library()
         self.dims, self.lib, self.mode = dims, lib, mode
         N = dims.N
@@ -190,7 +200,7 @@ class OcpQP:
         self.arg = _buffer(lib.d_ocp_qp_ipm_arg_strsize())
         self._arg_mem = _buffer(lib.d_ocp_qp_ipm_arg_memsize(self.dim))
         lib.d_ocp_qp_ipm_arg_create(self.dim, self.arg, self._arg_mem)
-        lib.d_ocp_qp_ipm_arg_set_default(MODES[mode], self.arg)
+        lib.d_ocp_qp_ipm_arg_set_default(IPM_MODES[mode], self.arg)
         self.options = {}
         for key, value in (options or {}).items():
             self.set_option(key, value)

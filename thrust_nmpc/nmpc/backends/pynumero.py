@@ -1,6 +1,6 @@
 """The persistent solve path: one NL model per run, IPOPT through cyipopt with lean callbacks.
 
-The Pyomo model (:func:`~thrust_nmpc.formulations.build_model` with ``yaw_variable=True``)
+The Pyomo model (:func:`~thrust_nmpc.nmpc.pyomo_model.build_model` with ``yaw_variable=True``)
 is written to PyNumero's ASL interface **once**, and one ``cyipopt.Problem`` serves the whole
 run.  At each step only numbers change:
 
@@ -12,7 +12,7 @@ run.  At each step only numbers change:
 * the callbacks call the ASL evaluation routines directly into preallocated arrays
   (no sparse-matrix objects, no per-call allocation).
 
-:class:`PynumeroBackend` is registered for ``(mode="persistent", solver="cyipopt")`` and gives the
+:class:`PynumeroBackend` is the persistent path of ``cyipopt`` (:mod:`..registry`) and gives the
 same closed loop as the rebuild path (tested to 1e-6).  IPOPT options: :mod:`..defaults` (warm).
 """
 
@@ -28,9 +28,9 @@ from pyomo.contrib.pynumero.interfaces.pyomo_nlp import PyomoNLP
 from ..defaults import IPOPT_COLD, ipopt_options
 from ..problem import NMPCProblem
 from ..pyomo_model import build_model
-from ..result import SUCCESS, SolveResult, ipopt_status
+from ..result import SUCCESS, SolveResult
 from ..warmstart import cold_start, shift_plan, shift_sequence
-from .options import validated_options
+from .ipopt import ipopt_status
 
 
 class _Callbacks:
@@ -136,17 +136,15 @@ class PynumeroBackend:
     name = "pynumero-cyipopt"
 
     def __init__(self, problem: NMPCProblem, solver: str = "cyipopt", options: dict | None = None):
-        from ..solverfactory import get_solver
-        get_solver("cyipopt")               # availability (cyipopt and PyNumero's ASL library), with the usual message
         self.problem = problem
-        self.options = ipopt_options(True, validated_options(solver, options))
+        self.options = ipopt_options(True, options)
         d = problem.design
         self.vehicle = d.spec.vehicle
         N = problem.N
         t0 = time.perf_counter()
         nx, nu = problem.nx, problem.model.nu
         m = build_model(problem, np.zeros(nx), 0.0, yaw_variable=True)
-        self.model = m
+        self.pyomo_model = m
         nlp = PyomoNLP(m)
         self.nlp = nlp
         asl = nlp._asl
@@ -179,7 +177,6 @@ class PynumeroBackend:
         self.reset()
         #: one-off set-up time (model, NL interface, index maps), before the first measurement
         self.setup_s = time.perf_counter() - t0
-        self.P = d.P
 
     def reset(self) -> None:
         """Drop the warm start: the next solve starts cold."""
@@ -240,8 +237,8 @@ class PynumeroBackend:
             t2 = time.perf_counter()
             pr = self.problem
             return SolveResult(False, "crashed", int(self.cb.iterations), np.full((pr.N, pr.model.nu), np.nan),
-                               np.full((pr.N + 1, pr.nx), np.nan), float("nan"), float("nan"),
-                               t1 - t0, t2 - t1, f"{type(exc).__name__}: {exc}")
+                               np.full((pr.N + 1, pr.nx), np.nan), prepare_s=t1 - t0, solve_s=t2 - t1,
+                               message=f"{type(exc).__name__}: {exc}")
         t2 = time.perf_counter()
         status = ipopt_status(info["status"])
         success = status in SUCCESS
@@ -249,10 +246,10 @@ class PynumeroBackend:
         if success:
             self.last_x, self.lam = sol.copy(), np.asarray(info["mult_g"]).copy()
             self.zl, self.zu = np.asarray(info["mult_x_L"]).copy(), np.asarray(info["mult_x_U"]).copy()
-        term = float(X[-1] @ self.P @ X[-1]) if (success and self.problem.terminal) else float("nan")
         msg = info["status_msg"]
         msg = msg.decode() if isinstance(msg, bytes) else str(msg)
         return SolveResult(success, status, int(self.cb.iterations), U, X,
-                           float(info["obj_val"]) if success else float("nan"), term, t1 - t0, t2 - t1, msg)
+                           value=float(info["obj_val"]) if success else float("nan"), prepare_s=t1 - t0,
+                           solve_s=t2 - t1, message=msg)
 
 

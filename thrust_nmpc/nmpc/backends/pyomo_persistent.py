@@ -21,9 +21,9 @@ class PyomoPersistentBackend:
 
     def __init__(self, problem: NMPCProblem, solver: str, options: dict):
         t0 = time.perf_counter()
-        self.problem, self.solver = problem, solver
-        self.opt = get_solver(solver, options)
-        self.model = build_model(problem, np.zeros(problem.nx), 0.0)
+        self.problem, self.solver_name = problem, solver
+        self.opt = get_solver(solver, options, mode="persistent")
+        self.pyomo_model = build_model(problem, np.zeros(problem.nx), 0.0)
         self._last: SolveResult | None = None
         self.setup_s = time.perf_counter() - t0
 
@@ -32,7 +32,7 @@ class PyomoPersistentBackend:
 
     def solve(self, x: np.ndarray, psi: float, guess=None) -> SolveResult:
         t0 = time.perf_counter()
-        m = self.model
+        m = self.pyomo_model
         set_measurement(m, x, psi)
         if guess is not None:
             xs, us = guess
@@ -44,7 +44,7 @@ class PyomoPersistentBackend:
         xs[0] = x
         warm_start(m, xs, us)
         t1 = time.perf_counter()
-        ok, status, iters, msg = solve_model(self.opt, self.solver, m)
+        ok, status, iters, msg = solve_model(self.opt, self.solver_name, m)
         t2 = time.perf_counter()
         out = result_from_model(m, self.problem, ok, status, iters, msg, t1 - t0, t2 - t1)
         if ok:

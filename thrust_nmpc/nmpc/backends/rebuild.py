@@ -20,8 +20,8 @@ class RebuildBackend:
     name = "rebuild"
 
     def __init__(self, problem: NMPCProblem, solver: str, options: dict):
-        self.problem, self.solver = problem, solver
-        self.opt = get_solver(solver, options)
+        self.problem, self.solver_name = problem, solver
+        self.opt = get_solver(solver, options, mode="rebuild")
         self.setup_s = 0.0
 
     def reset(self) -> None:
@@ -33,7 +33,7 @@ class RebuildBackend:
         if guess is not None:
             warm_start(m, *guess)
         t1 = time.perf_counter()
-        ok, status, iters, msg = solve_model(self.opt, self.solver, m)
+        ok, status, iters, msg = solve_model(self.opt, self.solver_name, m)
         t2 = time.perf_counter()
         return result_from_model(m, self.problem, ok, status, iters, msg, t1 - t0, t2 - t1)
 
@@ -43,5 +43,4 @@ def result_from_model(m, problem: NMPCProblem, ok: bool, status: str, iters: int
     """The :class:`SolveResult` of a Pyomo model after :func:`~..solverfactory.solve_model`."""
     xs, us = plan(m)
     value = float(pyo.value(m.cost)) if ok else float("nan")
-    term = float(pyo.value(m.terminal_value)) if (ok and problem.terminal) else float("nan")
-    return SolveResult(ok, status, iters, us, xs, value, term, prepare_s, solve_s, msg)
+    return SolveResult(ok, status, iters, us, xs, value=value, prepare_s=prepare_s, solve_s=solve_s, message=msg)
