@@ -61,9 +61,11 @@ def test_overrides_and_design_files(root):
                                 on_failure="shift", delay_steps=1)
     s = ctrl.settings
     assert (s.solver, s.mode, s.on_failure, s.delay_steps) == ("casadi_fatrop", "rebuild", "shift", 1)
-    assert ctrl.backend == "rebuild" and len(ctrl.pending) == 1
+    assert ctrl.backend_name == "rebuild" and len(ctrl.pending) == 1
+    with pytest.warns(DeprecationWarning, match="backend_name"):
+        assert ctrl.backend == "rebuild"                                         # the old name, deprecated
     d = Controller.from_file(root / "scenarios" / "table_iii_nmpc_t.toml")      # a design file
-    assert d.scheme == "nmpc-t" and d.problem.N == 5 and d.backend == "pynumero-cyipopt"
+    assert d.scheme == "nmpc-t" and d.problem.N == 5 and d.backend_name == "pynumero-cyipopt"
     assert Controller.from_file("table_iii_nmpc_t").problem.N == 5               # a packaged name
     with pytest.raises(ParameterError, match=r"unknown controller settings \['solvr'\]"):
         Controller.from_file("scenario1", solvr="x")
@@ -77,7 +79,7 @@ def test_controller_from_objects(table_iii):
     a = Controller(table_iii, ControllerSettings(horizon=6))
     b = Controller(table_iii.spec)                       # a spec is certified first
     assert a.problem.N == 6 and b.problem.N == 5 and b.design.delta == pytest.approx(table_iii.delta)
-    with pytest.raises(ParameterError, match="must be a Design"):
+    with pytest.raises(ParameterError, match="must be a certified design"):
         Controller("scenario1.toml")
     with pytest.raises(ParameterError, match="settings=.* must be a ControllerSettings"):
         Controller(table_iii, {"mode": "rebuild"})
@@ -103,12 +105,19 @@ def test_step_info(table_iii):
 
 
 @pytest.mark.parametrize("settings", [dict(), dict(mode="rebuild"), dict(solver="casadi_ipopt"),
-                                      dict(solver="casadi_fatrop"), dict(solver="ripopt"), dict(law="local")])
+                                      dict(solver="casadi_fatrop"), dict(solver="ripopt"), dict(solver="casadi_sqp"),
+                                      dict(solver="casadi_sqp_rti"), dict(law="local")])
 def test_bad_measurements_on_every_path(table_iii, settings):
     ctrl = Controller(table_iii, ControllerSettings(**settings))
     bad = [(np.zeros(5), 0.0, r"x has shape \(5,\)"), ([0, 0, np.nan, 0, 0, 0], 0.0, "non-finite"),
-           (["a"] * 6, 0.0, "not a numeric"), (X0, 4.0, r"psi=4.0 must be a finite yaw angle in \[-π, π\]"),
-           (X0, float("nan"), "psi=nan"), (X0, "north", "psi='north' is not a number")]
+           (["a"] * 6, 0.0, "must be real numbers, not strings"),
+           (X0, 4.0, r"psi=4.0 must be a finite yaw angle in \[-π, π\]"),
+           (X0, float("nan"), "psi=nan"), (X0, "north", "psi='north' must be a real number"),
+           # not cast silently: the imaginary part, booleans, a numeric string, a bool yaw
+           (X0 + 1e-3j, 0.0, "must be real numbers, not complex numbers"),
+           (np.zeros(6, bool), 0.0, "must be real numbers, not booleans"),
+           (X0, "0", "psi='0' must be a real number"), (X0, True, "psi=True must be a real number"),
+           (X0, np.bool_(False), "psi=.*False_? must be a real number"), (X0, 0.1 + 0j, "psi=.* must be a real number")]
     for x, psi, match in bad:
         with pytest.raises(ParameterError, match=match):
             ctrl.make_step(x, psi)
@@ -158,3 +167,102 @@ def test_delay_compensated_closed_loop_matches_delay_free_model():
     x1 = step(sc.x0, sc.design.spec.vehicle.u_e, 0.0, sc.design.spec.vehicle)
     free = run_closed_loop(sc, x0=x1, options=RunOptions(steps=29))
     np.testing.assert_allclose(delayed.states[1:], free.states, atol=1e-6)
+
+
+# ---------------------------------------------------------------- the solver is checked when built
+@pytest.mark.parametrize("law", ["nmpc", "local"])
+def test_unknown_solver_is_refused_at_construction(table_iii, tmp_path, law):
+    """A name no backend and no SolverFactory plugin knows: a ParameterError naming the known ones,
+    from the objects and from a file that says it (which used to run)."""
+    with pytest.raises(ParameterError, match=r"solver='nosuch' is not a known solver: .*casadi_sqp.*cyipopt"):
+        Controller(table_iii, ControllerSettings(solver="nosuch", law=law))
+    f = tmp_path / "s.toml"
+    f.write_text('controller = "nmpc-t"\nx0 = [0, 0.15, -0.1, 0, 0, 0]\n[design]\nbase = "table_iii_nmpc_t.toml"\n'
+                 '[settings]\nsolver = "nosuch"\n')
+    with pytest.raises(ParameterError, match="solver='nosuch' is not a known solver"):
+        Controller.from_file(f)
+
+
+def test_rti_in_rebuild_mode_says_use_persistent(table_iii):
+    with pytest.raises(ParameterError, match=r'persistent mode only .*mode = "persistent" \(--mode persistent\)') as e:
+        Controller(table_iii, ControllerSettings(solver="casadi_sqp_rti", mode="rebuild"))
+    assert "install" not in str(e.value)
+
+
+def test_from_file_reads_through_the_registered_reader(tmp_path):
+    """Controller.from_file without the NMPC layer importing the io layer: the reader the package
+    root registered (the io layer's) reads the file; another reader can be plugged in."""
+    import ast
+    import inspect
+
+    from thrust_nmpc.io.scenarios import load_controller_config
+    from thrust_nmpc.nmpc import controller, controller_files
+    tree = ast.parse(inspect.getsource(controller))
+    imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    assert not [m for m in imported if m.startswith(("io", ".io", "..io")) or ".io." in m], imported
+    calls = []
+
+    def reader(path):
+        calls.append(path)
+        return load_controller_config(path)
+    previous = controller_files.set_reader(reader)
+    try:
+        ctrl = Controller.from_file("scenario3", mode="rebuild")
+    finally:
+        controller_files.set_reader(previous)
+    assert calls == ["scenario3"] and ctrl.settings.mode == "rebuild" and ctrl.problem.N == 10
+
+
+# ---------------------------------------------------------------- copies and pickles
+COPY_CHILD = """
+import copy, pickle, sys
+import numpy as np
+from thrust_nmpc import Controller
+from thrust_nmpc.model import step
+solver, mode, key, policy = sys.argv[1:5]
+ctrl = Controller.from_file(key, solver=solver, mode=mode, on_failure=policy, delay_steps=1)
+x = np.array([0.0, 0.15, -0.1, 0.0, 0.0, 0.0])
+for _ in range(2):
+    u = ctrl.make_step(x, 0.1)
+    x = step(x, u, 0.1, ctrl.vehicle)
+a, b = copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))
+for c in (a, b):
+    assert c is not ctrl and c.solver is not ctrl.solver and c.solver.backend is not ctrl.solver.backend
+    assert c._k == ctrl._k == 2 and c.last.k == 1 and c.backend_name == ctrl.backend_name
+    assert all(np.array_equal(p, q) for p, q in zip(c.pending, ctrl.pending)) and len(c.pending) == 1
+    np.testing.assert_array_equal(c._tail, ctrl._tail)
+ua, ub, u0 = a.make_step(x, 0.1), b.make_step(x, 0.1), ctrl.make_step(x, 0.1)
+print(float(np.max(np.abs(ua - u0))), float(np.max(np.abs(ub - u0))), a.last.k, b.last.k)
+"""
+
+
+@pytest.mark.parametrize("solver,mode", [("cyipopt", "persistent"), ("cyipopt", "rebuild"), ("casadi_ipopt", "persistent"),
+                                         ("casadi_fatrop", "persistent"), ("casadi_sqp", "persistent"),
+                                         ("casadi_sqp_rti", "persistent"), ("casadi_ipopt", "rebuild"),
+                                         ("ripopt", "persistent")])
+def test_copy_and_pickle_after_a_step(solver, mode):
+    """copy.deepcopy and pickle of a Controller that has stepped (it used to raise on a ctypes
+    pointer, then segfault at exit; pickle failed on a lambda): the copies rebuild their solver,
+    keep the step counter, the queued outputs and the shift policy's plan, and their next output
+    equals the original's (cold-started: to the solver's tolerance).  In a subprocess: rc 0."""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", COPY_CHILD, solver, mode, "scenario3", "shift"], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    da, db, ka, kb = r.stdout.split()
+    assert float(da) < 1e-5 and float(db) < 1e-5 and ka == kb == "2", r.stdout
+
+
+def test_copy_of_a_local_law_and_of_a_flight_controller():
+    import copy
+    import pickle
+    ctrl = Controller.from_file("scenario1", law="local")
+    ctrl.make_step(X0)
+    assert pickle.loads(pickle.dumps(ctrl)).solver is None and copy.deepcopy(ctrl).last.k == 0
+    fl = Controller.from_file("experiment-u-nmpc", solver="casadi_ipopt")
+    fl.make_step(np.r_[X0], 0.0)
+    c = pickle.loads(pickle.dumps(fl))
+    assert c.estimator is not fl.estimator
+    np.testing.assert_array_equal(c.estimator.x, fl.estimator.x)          # the estimator's state is kept
+    np.testing.assert_allclose(c.make_step(X0, 0.0), fl.make_step(X0, 0.0), atol=1e-5)

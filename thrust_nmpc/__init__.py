@@ -37,3 +37,15 @@ _EXPORTS = {
 __all__ = list(_EXPORTS)
 __version__ = "0.2.0"
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+
+def _read_controller_file(path):
+    """The io layer's reader of scenario and design files, for ``Controller.from_file``
+    (:mod:`.nmpc.controller_files`: the NMPC layer does not import the io layer)."""
+    from .io.scenarios import load_controller_config
+    return load_controller_config(path)
+
+
+from .nmpc import controller_files as _controller_files  # noqa: E402  (after the lazy facade)
+
+_controller_files.set_reader(_read_controller_file)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
+from ..checks import integer
 from ..errors import ParameterError
 from ..model.local_controller import FeedbackGains
 from .axis import acl_block, exact_uz, lyapunov_closed_form, q_star_block, r_bar
@@ -142,8 +143,8 @@ def optimize_certificate(spec: ControllerSpec, bound: str = "growth", *, horizon
         raise ParameterError(f"bound={bound!r} is not one of {BOUNDS}")
     if delta_rule not in DELTA_RULES:
         raise ParameterError(f"delta_rule={delta_rule!r} is not one of {DELTA_RULES}")
-    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 2):
-        raise ParameterError(f"horizon={horizon!r} must be an integer >= 2 (relaxed dynamic programming needs N >= 2)")
+    if horizon is not None:
+        integer("horizon", horizon, low=2)        # relaxed dynamic programming needs N >= 2
     ax = AxisProblem.from_spec(spec)
     nev = [0]
     qlo, qhi = q_bounds

@@ -12,6 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..checks import number
 from ..errors import ParameterError
 
 
@@ -41,9 +42,7 @@ class Vehicle:
 
     def __post_init__(self):
         for field in ("g", "dt", "T_limit", "eps_c"):
-            v = getattr(self, field)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise ParameterError(f"{field}={v!r} must be a finite number")
+            object.__setattr__(self, field, number(field, getattr(self, field)))
         if self.g <= 0:
             raise ParameterError(f"g={self.g} violates g > 0")
         if self.dt <= 0:

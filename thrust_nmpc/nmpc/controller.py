@@ -28,24 +28,30 @@ One step (:meth:`Controller.make_step`):
    admissible), ``shift`` (the next input of the last converged plan); a policy that cannot act
    raises :class:`SolveError` saying why.  An unconverged input is never returned;
 5. the output joins the queue; :attr:`Controller.last` holds a :class:`StepInfo`.
+
+A controller accepts any design kind (:mod:`thrust_nmpc.certificates.design_kind`: the paper's
+:class:`~thrust_nmpc.certificates.design.Design`, the inner-loop-aware
+:class:`~thrust_nmpc.certificates.flight.FlightDesign`, or their specs, certified first) and can
+be copied (``copy.deepcopy``) and pickled (see :class:`Controller`).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..certificates.design import ControllerSpec, Design, certify
-from ..certificates.flight import FlightDesign, FlightSpec, certify_flight
+from ..certificates.design_kind import CertifiedDesign, DesignSpec
 from ..errors import ParameterError, SolveError
-from ..model.costs import terminal_cost
+from . import controller_files
 from .estimator import make_estimator
 from .prediction import PredictionModel
-from .problem import DESIGNS, NMPCProblem, StateConstraints, check_measurement, model_for_design
+from .problem import NMPCProblem, StateConstraints, check_measurement, model_for_design
+from .registry import backend_entry
 from .settings import ControllerSettings
 
 log = logging.getLogger(__name__)
@@ -116,13 +122,26 @@ _NAN3 = np.full(3, np.nan)
 class Controller:
     """NMPC-t, u-NMPC or u_loc for one vehicle (module doc for what a step does).
 
+    A controller can be copied (``copy.deepcopy``) and pickled, after any number of steps.  The
+    copy keeps the step counter, the queued outputs, the last applied input, the estimator's
+    state, the rest of the last converged plan (for the ``shift`` policy) and :attr:`last`; it
+    builds its own solver (:class:`~.solver.NMPCSolver` is rebuilt from the same problem and
+    settings: compiled Pyomo/CasADi objects and C pointers cannot be copied), which has no warm
+    start: the copy's next solve starts cold (the local-controller rollout, as after
+    :meth:`reset`) and converges to the same solution within the solver's tolerance; on the
+    real-time backend its next step is a converged solve.
+
     Parameters
     ----------
-    design : Design, FlightDesign, ControllerSpec or FlightSpec
-        The certified design (a spec is certified first: :func:`~thrust_nmpc.certificates.certify`,
-        :func:`~thrust_nmpc.certificates.flight.certify_flight`).
+    design : CertifiedDesign or DesignSpec
+        The certified design of any kind (:mod:`thrust_nmpc.certificates.design_kind`: a
+        :class:`~thrust_nmpc.certificates.design.Design`, a
+        :class:`~thrust_nmpc.certificates.flight.FlightDesign`, ...); a spec is certified first
+        (``spec.certify()``).
     settings : ControllerSettings, optional
         Solver, mode, failure policy, input delay, ... (defaults: :class:`ControllerSettings`).
+        The solver's name and mode are checked here (:func:`~.registry.check_solver`): a name no
+        backend and no ``SolverFactory`` knows is a :class:`ParameterError`.
     state_constraints : StateConstraints, optional
         X of (21) on x(1..N).
     model : PredictionModel, optional
@@ -130,17 +149,17 @@ class Controller:
         (:func:`~.problem.model_for_design`: (1)-(3), or the inner-loop-aware model).
     """
 
-    def __init__(self, design: Design | FlightDesign | ControllerSpec | FlightSpec, settings: ControllerSettings | None = None, *,
+    def __init__(self, design: CertifiedDesign | DesignSpec, settings: ControllerSettings | None = None, *,
                  state_constraints: StateConstraints | None = None, model: PredictionModel | None = None):
-        if isinstance(design, ControllerSpec):
-            design = certify(design)
-        elif isinstance(design, FlightSpec):
-            design = certify_flight(design)
-        if not isinstance(design, DESIGNS):
-            raise ParameterError(f"design={design!r} must be a Design or FlightDesign (or a spec to certify)")
+        if isinstance(design, DesignSpec):
+            design = design.certify()
+        if not isinstance(design, CertifiedDesign):
+            raise ParameterError(f"design={design!r} must be a certified design (Design, FlightDesign, ...) or a "
+                                 "spec to certify")
         settings = ControllerSettings() if settings is None else settings
         if not isinstance(settings, ControllerSettings):
             raise ParameterError(f"settings={settings!r} must be a ControllerSettings")
+        backend_entry(settings.solver)             # a name nothing knows is refused, whatever the law
         self.design, self.settings = design, settings
         self.vehicle = design.spec.vehicle
         self.problem: NMPCProblem | None = None
@@ -163,9 +182,8 @@ class Controller:
         """The controller of a scenario file (its ``controller``, ``[design]`` and ``[settings]``)
         or of a design file (the design's scheme, default settings); keyword arguments override
         settings fields, e.g. ``solver="casadi_fatrop"``, ``mode="rebuild"``, ``on_failure="shift"``,
-        ``delay_steps=1``."""
-        from ..io.scenarios import load_controller_config
-        design, settings, constraints = load_controller_config(path)
+        ``delay_steps=1``.  The file is read by the io layer's reader (:mod:`.controller_files`)."""
+        design, settings, constraints = controller_files.read(path)
         return cls(design, settings.replace(**overrides), state_constraints=constraints)
 
     # ------------------------------------------------------------------ state
@@ -175,9 +193,17 @@ class Controller:
         return "local" if self.settings.law == "local" else self.design.spec.scheme
 
     @property
-    def backend(self) -> str:
+    def backend_name(self) -> str:
         """Name of the solve path (e.g. ``pynumero-cyipopt``), or ``"u_loc"``."""
         return self.solver.name if self.solver is not None else "u_loc"
+
+    @property
+    def backend(self) -> str:
+        """Deprecated: :attr:`backend_name` (``backend`` is the solve-path object,
+        ``controller.solver.backend``)."""
+        warnings.warn("Controller.backend is deprecated: use Controller.backend_name (the solve path's name)",
+                      DeprecationWarning, stacklevel=2)
+        return self.backend_name
 
     @property
     def setup_s(self) -> float:
@@ -258,9 +284,7 @@ class Controller:
     def _solve(self, x_hat, psi, info, t0, x):
         veh, s = self.vehicle, self.settings
         res = self.solver.solve(x_hat, psi)
-        term = res.terminal_value
-        if res.success and self.problem.terminal:         # F (9) of the model's deviation (33)
-            term = float(terminal_cost(self.model.deviation(res.x[-1], psi), self.problem.P))
+        term = self.problem.terminal_value(res.x[-1], psi) if res.success else float("nan")   # F (9)
         info.update(status=res.status, iterations=res.iterations, value=res.value,
                     terminal_value=term, prepare_s=res.prepare_s, solve_s=res.solve_s,
                     x_plan=res.x, u_plan=res.u, message=res.message)

@@ -209,9 +209,9 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
     except KeyboardInterrupt:
         interrupts.clear()
         partial = ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows),
-                                   f"interrupted at k={k}", ctrl.setup_s, ctrl.backend)
+                                   f"interrupted at k={k}", ctrl.setup_s, ctrl.backend_name)
         raise RunInterrupted(f"{scenario.name}: interrupted at k={k}", partial) from None
     if stopped is not None:
         log.warning("[%s] stopped: %s", scenario.name, stopped)
     return ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows), stopped,
-                            ctrl.setup_s, ctrl.backend)
+                            ctrl.setup_s, ctrl.backend_name)
