@@ -266,3 +266,18 @@ def test_copy_of_a_local_law_and_of_a_flight_controller():
     assert c.estimator is not fl.estimator
     np.testing.assert_array_equal(c.estimator.x, fl.estimator.x)          # the estimator's state is kept
     np.testing.assert_allclose(c.make_step(X0, 0.0), fl.make_step(X0, 0.0), atol=1e-5)
+
+
+def test_terminal_value_is_defined_once():
+    """F (9) of the plan's last state is the problem's (of the prediction model's deviation: for the
+    inner-loop model from its offset-free target, not x_Nᵀ P x_N); the backends no longer compute
+    one that the Controller replaced."""
+    ctrl = Controller.from_file("experiment-nmpc-t", solver="casadi_ipopt")
+    ctrl.make_step(X0, 0.3)
+    L, pr = ctrl.last, ctrl.problem
+    e = ctrl.model.deviation(L.x_plan[-1], 0.3)
+    assert L.terminal_value == pytest.approx(float(e @ pr.P @ e)) == pytest.approx(pr.terminal_value(L.x_plan[-1], 0.3))
+    assert L.terminal_value <= pr.delta * (1 + 1e-7) and L.x_plan[-1] @ pr.P @ L.x_plan[-1] > 10 * pr.delta
+    res = ctrl.solver.solve(L.x_solved, 0.3)
+    assert not hasattr(res, "terminal_value")
+    assert np.isnan(Controller.from_file("scenario3").problem.terminal_value(np.zeros(6), 0.0))   # u-NMPC: no F

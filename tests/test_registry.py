@@ -10,7 +10,7 @@ import pytest
 from thrust_nmpc.errors import ParameterError, SolveError
 from thrust_nmpc.io import load_scenario
 from thrust_nmpc.nmpc import Controller, ControllerSettings, NMPCProblem, NMPCSolver
-from thrust_nmpc.nmpc.registry import (MODES, SOLVERFACTORY, SolverBackend, backend_entry, check_solver,
+from thrust_nmpc.nmpc.registry import (MODES, SOLVERFACTORY, SolverBackend, backend_entry, check_solver, describe,
                                        check_solver_options, register_backend, registered_backends)
 from thrust_nmpc.nmpc.result import STATUSES
 
@@ -50,6 +50,8 @@ def test_every_built_in_backend_describes_itself():
     # any other SolverFactory name: the generic entry, under that name
     glpk = backend_entry("glpk")
     assert glpk.name == "glpk" and glpk.paths == SOLVERFACTORY.paths
+    text = describe()
+    assert all(f"{n} " in text for n in BUILT_IN) and "casadi_sqp_rti   persistent " in text
 
 
 def test_one_modes_and_one_default_mode():

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..checks import number
 from ..linalg import require_definite
 
 
@@ -20,9 +20,7 @@ class Ellipsoid:
     def __post_init__(self):
         P = require_definite("P", np.asarray(self.P, dtype=float))
         object.__setattr__(self, "P", P)
-        if not (np.isfinite(self.level) and self.level > 0):
-            raise ParameterError(f"level={self.level!r} must be a finite number > 0")
-        object.__setattr__(self, "level", float(self.level))
+        object.__setattr__(self, "level", number("level", self.level, low=0.0, low_open=True))
 
     @property
     def dim(self) -> int:

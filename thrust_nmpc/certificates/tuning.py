@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checks import vector
 from ..errors import ParameterError
 from .axis import eig_2x2, gains_admissible, lambda_max_q_star, lyapunov_closed_form, r_bar
 from .design import horizon_bound_array
@@ -102,9 +103,10 @@ class GridResult:
 def grid_search(k1s, k2s, m2s, m3s, *, q1=1.0, q2=1.0, lam_max_R=0.01, U=1.0875, g=9.81,
                 dt=0.1) -> GridResult:
     """Remark 6: evaluate γ2(k1, k2, m2, m3) (64) on the mesh and minimise over (m2, m3) (65)."""
-    k1s, k2s, m2s, m3s = (np.atleast_1d(np.asarray(v, float)) for v in (k1s, k2s, m2s, m3s))
+    k1s, k2s, m2s, m3s = (np.atleast_1d(vector(f"{name} grid", v)) for name, v in
+                          (("k1", k1s), ("k2", k2s), ("m2", m2s), ("m3", m3s)))
     for name, arr in (("k1", k1s), ("k2", k2s), ("m2", m2s), ("m3", m3s)):
-        if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
+        if arr.ndim != 1 or arr.size == 0:
             raise ParameterError(f"{name} grid must be a non-empty 1-D array of finite numbers")
     K1, K2, M2, M3 = np.meshgrid(k1s, k2s, m2s, m3s, indexing="ij", sparse=True)
     g2 = gamma2_mesh(K1, K2, M2, M3, dt)

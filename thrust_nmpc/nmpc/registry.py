@@ -43,7 +43,7 @@ from ..errors import ParameterError, SolveError
 from .result import STATUSES, SolveResult
 
 __all__ = ["MODES", "SolverBackend", "SOLVERFACTORY", "register_backend", "registered_backends", "backend_entry",
-           "check_solver", "check_solver_options", "make_backend", "SolvePath"]
+           "check_solver", "check_solver_options", "make_backend", "SolvePath", "describe"]
 
 #: the solve modes: ``persistent`` (one model per controller, measurements written into it, warm
 #: starts; real time) and ``rebuild`` (a new Pyomo model every step, the paper's way)
@@ -225,6 +225,19 @@ def register_backend(entry: SolverBackend, *, replace: bool = False) -> SolverBa
 def registered_backends() -> dict[str, SolverBackend]:
     """Solver name -> entry, for documentation and tests (a copy)."""
     return dict(_REGISTRY)
+
+
+def describe(check_availability: bool = False) -> str:
+    """The registered solvers, one line each: name, modes, summary (and, with
+    ``check_availability``, whether each is available here, which imports the solver libraries)."""
+    lines = []
+    for name in sorted(_REGISTRY):
+        e = _REGISTRY[name]
+        avail = "" if not check_availability else ("  [available]" if e.missing() is None else
+                                                    f"  [not available: {e.install_hint}]")
+        lines.append(f"{name:<16} {'/'.join(e.modes):<19} {e.summary}{avail}")
+    lines.append(f"{'(any other)':<16} {'/'.join(SOLVERFACTORY.modes):<19} a name pyomo.environ.SolverFactory knows")
+    return "\n".join(lines)
 
 
 def _solverfactory_knows(name: str) -> bool:
