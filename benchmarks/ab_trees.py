@@ -8,7 +8,7 @@ For a refactoring that must not slow a path down (e.g. a module split): export t
 
 Each child process runs the Controller's closed loop on the nominal model (1) (the user's loop:
 ``make_step`` then the model's step) for every (scenario, solver) in persistent mode and prints the
-median wall time of its warm steps.  The parent keeps, per tree, the best median over the repeats
+median time of its warm steps (wall time, or with ``--clock process`` the process's CPU time).  The parent keeps, per tree, the best median over the repeats
 and prints both and their ratio.  On a contended machine only the ratios mean something.
 """
 
@@ -27,7 +27,8 @@ import numpy as np
 from thrust_nmpc.io import load_scenario
 from thrust_nmpc.model import step
 from thrust_nmpc.nmpc import Controller
-scenarios, solvers, steps = json.loads(sys.argv[1])
+scenarios, solvers, steps, clock = json.loads(sys.argv[1])
+now = time.process_time if clock == "process" else time.perf_counter
 out = {}
 for key in scenarios:
     sc = load_scenario(key)[0]
@@ -35,19 +36,19 @@ for key in scenarios:
         ctrl = Controller(sc.design, sc.settings.replace(solver=solver, mode="persistent"))
         x, ts = sc.x0.copy(), []
         for k in range(steps):
-            t0 = time.perf_counter()
+            t0 = now()
             u = ctrl.make_step(x, sc.psi)
             if k:
-                ts.append(time.perf_counter() - t0)
+                ts.append(now() - t0)
             x = step(x, u, sc.psi, sc.design.spec.vehicle)
         out[f"{key}/{solver}"] = float(np.median(ts))
 print(json.dumps(out))
 """
 
 
-def run_tree(tree: Path, scenarios, solvers, steps) -> dict:
+def run_tree(tree: Path, scenarios, solvers, steps, clock) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    r = subprocess.run([sys.executable, "-c", CHILD, json.dumps([scenarios, solvers, steps])], capture_output=True,
+    r = subprocess.run([sys.executable, "-c", CHILD, json.dumps([scenarios, solvers, steps, clock])], capture_output=True,
                        text=True, env=env, cwd=str(tree), timeout=3600)
     if r.returncode != 0:
         raise SystemExit(f"{tree}: {r.stderr[-2000:]}")
@@ -63,15 +64,18 @@ def main(argv=None) -> int:
                                                      "cyipopt"])
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--clock", choices=("wall", "process"), default="wall",
+                    help="wall time, or the process's CPU time (less sensitive to a contended machine)")
     args = ap.parse_args(argv)
     best = {"a": {}, "b": {}}
     for rep in range(args.repeat):
         order = ("a", "b") if rep % 2 == 0 else ("b", "a")
         for which in order:
-            res = run_tree(getattr(args, which).resolve(), args.scenarios, args.solvers, args.steps)
+            res = run_tree(getattr(args, which).resolve(), args.scenarios, args.solvers, args.steps, args.clock)
             for k, v in res.items():
                 best[which][k] = min(v, best[which].get(k, float("inf")))
-    print(f"median warm step, best of {args.repeat} interleaved runs ({args.steps} steps, persistent mode)")
+    print(f"median warm step ({args.clock} clock), best of {args.repeat} interleaved runs ({args.steps} steps, "
+          "persistent mode)")
     print(f"{'scenario/solver':<28} {'A ms':>9} {'B ms':>9} {'B / A':>7}")
     for k in best["a"]:
         a, b = best["a"][k] * 1e3, best["b"][k] * 1e3

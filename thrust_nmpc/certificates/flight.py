@@ -59,6 +59,7 @@ from .horizon import alpha_lp, smallest_horizon
 from ..checks import integer  # noqa: E402
 from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate  # noqa: E402
 
+
 class _FlightSpecKind(DesignSpec):
     def certify(self) -> "FlightDesign":
         """The terminal ingredients and the horizon certificate of this spec (:func:`certify_flight`)."""

@@ -180,14 +180,23 @@ class NMPCProblem:
 
 def check_measurement(x, psi, nx: int = 6) -> tuple[np.ndarray, float]:
     """Validate a measurement (x_k, ψ_k): x a real finite vector of ``nx`` states (a complex or a
-    boolean array is refused, not cast), ψ a real finite angle in [−π, π] (Section II-A; a string
-    or a bool is not an angle).  Raises :class:`ParameterError` naming what is wrong."""
-    try:
-        arr = vector("x", x, (nx,))
-    except ParameterError as exc:
-        if "shape" not in str(exc) or nx != 6:
-            raise
-        raise ParameterError(f"{exc} = [x, y, z, vx, vy, vz]") from None
+    boolean array is refused, not cast: :func:`~thrust_nmpc.checks.vector`), ψ a real finite angle
+    in [−π, π] (Section II-A; a string or a bool is not an angle: :func:`~thrust_nmpc.checks.number`).
+    Returns a copy of x as floats and ψ as a float; raises :class:`ParameterError` naming what is
+    wrong.  The usual case — a float64 array of the right shape, a float yaw in range — is accepted
+    without the general checks' conversions (it is what they would accept; ~1 µs instead of ~12 µs,
+    twice a step on the real-time paths); anything else goes through them."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (nx,) and np.isfinite(x).all():
+        arr = x.copy()
+    else:
+        try:
+            arr = vector("x", x, (nx,))
+        except ParameterError as exc:
+            if "shape" not in str(exc) or nx != 6:
+                raise
+            raise ParameterError(f"{exc} = [x, y, z, vx, vy, vz]") from None
+    if type(psi) is float and -math.pi <= psi <= math.pi:        # NaN fails the comparison
+        return arr, psi
     try:
         p = number("psi", psi)
     except ParameterError:

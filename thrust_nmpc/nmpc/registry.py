@@ -24,7 +24,7 @@ docs/solvers.md, "Adding a backend")::
 
 :func:`check_solver` is the one check of a (solver, mode) pair, for the command line's checks
 before a run and for every :class:`~.solver.NMPCSolver`.  The built-in entries are at the end of
-this module; ``thrust-nmpc`` lists them in docs/solvers.md.
+this module; :func:`describe` lists them (docs/solvers.md has the table of the fields).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import threading
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable, Mapping, Protocol
 
 import numpy as np
@@ -48,6 +48,7 @@ __all__ = ["MODES", "SolverBackend", "SOLVERFACTORY", "register_backend", "regis
 #: the solve modes: ``persistent`` (one model per controller, measurements written into it, warm
 #: starts; real time) and ``rebuild`` (a new Pyomo model every step, the paper's way)
 MODES = ("persistent", "rebuild")
+
 
 class SolvePath(Protocol):
     """What a factory of :attr:`SolverBackend.paths` returns (module doc)."""

@@ -130,7 +130,10 @@ def check_options(options: dict, solver: str = "cyipopt") -> dict:
             break
         else:
             if wanted_int and isinstance(value, (int, float)) and float(value).is_integer():
-                integer(f"solver option {name}", int(value), low=C_INT[0], high=C_INT[1])   # a C int: say so
+                try:
+                    integer(f"solver option {name}", int(value), low=C_INT[0], high=C_INT[1])
+                except ParameterError as exc:
+                    raise ParameterError(f"{exc} (IPOPT's integer options are C ints)") from None
             raise ParameterError(f"solver option {name}={value!r} is rejected by IPOPT"
                                  + (f": {words}" if words else ""))
     return out
