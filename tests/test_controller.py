@@ -215,43 +215,48 @@ def test_from_file_reads_through_the_registered_reader(tmp_path):
 
 # ---------------------------------------------------------------- copies and pickles
 COPY_CHILD = """
-import copy, pickle, sys
+import copy, json, pickle, sys
 import numpy as np
 from thrust_nmpc import Controller
 from thrust_nmpc.model import step
-solver, mode, key, policy = sys.argv[1:5]
-ctrl = Controller.from_file(key, solver=solver, mode=mode, on_failure=policy, delay_steps=1)
-x = np.array([0.0, 0.15, -0.1, 0.0, 0.0, 0.0])
-for _ in range(2):
-    u = ctrl.make_step(x, 0.1)
-    x = step(x, u, 0.1, ctrl.vehicle)
-a, b = copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))
-for c in (a, b):
-    assert c is not ctrl and c.solver is not ctrl.solver and c.solver.backend is not ctrl.solver.backend
-    assert c._k == ctrl._k == 2 and c.last.k == 1 and c.backend_name == ctrl.backend_name
-    assert all(np.array_equal(p, q) for p, q in zip(c.pending, ctrl.pending)) and len(c.pending) == 1
-    np.testing.assert_array_equal(c._tail, ctrl._tail)
-ua, ub, u0 = a.make_step(x, 0.1), b.make_step(x, 0.1), ctrl.make_step(x, 0.1)
-print(float(np.max(np.abs(ua - u0))), float(np.max(np.abs(ub - u0))), a.last.k, b.last.k)
+out = {}
+for solver, mode in json.loads(sys.argv[1]):
+    ctrl = Controller.from_file("scenario3", solver=solver, mode=mode, on_failure="shift", delay_steps=1)
+    x = np.array([0.0, 0.15, -0.1, 0.0, 0.0, 0.0])
+    for _ in range(2):
+        u = ctrl.make_step(x, 0.1)
+        x = step(x, u, 0.1, ctrl.vehicle)
+    a, b = copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))
+    for c in (a, b):
+        assert c is not ctrl and c.solver is not ctrl.solver and c.solver.backend is not ctrl.solver.backend
+        assert c._k == ctrl._k == 2 and c.last.k == 1 and c.backend_name == ctrl.backend_name
+        assert all(np.array_equal(p, q) for p, q in zip(c.pending, ctrl.pending)) and len(c.pending) == 1
+        np.testing.assert_array_equal(c._tail, ctrl._tail)
+    ua, ub, u0 = a.make_step(x, 0.1), b.make_step(x, 0.1), ctrl.make_step(x, 0.1)
+    out[f"{solver}/{mode}"] = [float(np.max(np.abs(ua - u0))), float(np.max(np.abs(ub - u0))), a.last.k, b.last.k]
+print(json.dumps(out))
 """
+PATHS = [("cyipopt", "persistent"), ("cyipopt", "rebuild"), ("casadi_ipopt", "persistent"),
+         ("casadi_ipopt", "rebuild"), ("casadi_fatrop", "persistent"), ("casadi_sqp", "persistent"),
+         ("casadi_sqp_rti", "persistent"), ("ripopt", "persistent")]
 
 
-@pytest.mark.parametrize("solver,mode", [("cyipopt", "persistent"), ("cyipopt", "rebuild"), ("casadi_ipopt", "persistent"),
-                                         ("casadi_fatrop", "persistent"), ("casadi_sqp", "persistent"),
-                                         ("casadi_sqp_rti", "persistent"), ("casadi_ipopt", "rebuild"),
-                                         ("ripopt", "persistent")])
-def test_copy_and_pickle_after_a_step(solver, mode):
+def test_copy_and_pickle_after_a_step_on_every_path():
     """copy.deepcopy and pickle of a Controller that has stepped (it used to raise on a ctypes
     pointer, then segfault at exit; pickle failed on a lambda): the copies rebuild their solver,
     keep the step counter, the queued outputs and the shift policy's plan, and their next output
-    equals the original's (cold-started: to the solver's tolerance).  In a subprocess: rc 0."""
+    equals the original's (cold-started: to the solver's tolerance).  In a subprocess, every solve
+    path in one: rc 0 (no segfault at exit)."""
+    import json
     import subprocess
     import sys
-    r = subprocess.run([sys.executable, "-c", COPY_CHILD, solver, mode, "scenario3", "shift"], capture_output=True,
-                       text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", COPY_CHILD, json.dumps(PATHS)], capture_output=True, text=True,
+                       timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
-    da, db, ka, kb = r.stdout.split()
-    assert float(da) < 1e-5 and float(db) < 1e-5 and ka == kb == "2", r.stdout
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert set(out) == {f"{s}/{m}" for s, m in PATHS}
+    for key, (da, db, ka, kb) in out.items():
+        assert da < 1e-5 and db < 1e-5 and ka == kb == 2, (key, da, db)
 
 
 def test_copy_of_a_local_law_and_of_a_flight_controller():

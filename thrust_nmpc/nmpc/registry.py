@@ -61,7 +61,7 @@ class SolvePath(Protocol):
     def reset(self) -> None: ...
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SolverBackend:
     """Everything thrust_nmpc knows about one solver name (module doc).
 
