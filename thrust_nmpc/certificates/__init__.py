@@ -1,4 +1,5 @@
-"""Stability certificates: Propositions 1-4 and Procedures 1-2 (:mod:`.design`), the terminal set
+"""Stability certificates: the design-kind protocol every layer above uses (:mod:`.design_kind`),
+Propositions 1-4 and Procedures 1-2 (:mod:`.design`), the terminal set
 (:mod:`.ellipsoid`, :mod:`.terminal_set`), the numerical audit (:mod:`.audit`), Section V's tuning
 (:mod:`.axis`, :mod:`.tuning`, :mod:`.optimize`) and the u-NMPC horizon certificates by relaxed
 dynamic programming (:mod:`.horizon`) with proved lower bounds of the u-NMPC value
@@ -10,6 +11,7 @@ from .audit import AuditReport, CheckResult, audit_design, audit_margins
 from .design import (SCHEMES, ControllerSpec, Design, certify, check_saturation_limits, contraction_rate,
                      design, gamma_matrix, horizon_bound, horizon_bound_array, largest_equal_saturation,
                      lyapunov_P, procedure_1, procedure_2, q_star, saturation_margins, terminal_radius_sq)
+from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate
 from .ellipsoid import Ellipsoid
 from .flight import FlightDesign, FlightSpec, certify_flight, certify_spec, flight_verdict
 from .flight_audit import audit_flight_design
@@ -21,6 +23,7 @@ from .tuning import GridResult, certificate_closed_form, gamma2_mesh, grid_searc
 from .value_bounds import ValueLowerBound, stage_lower_bound, support_min, value_lower_bound
 
 __all__ = [
+    "CertifiedDesign", "DesignSpec", "SublevelCertificate",
     "SCHEMES", "ControllerSpec", "Design", "certify", "design", "procedure_1", "procedure_2",
     "saturation_margins", "check_saturation_limits", "largest_equal_saturation", "gamma_matrix",
     "lyapunov_P", "terminal_radius_sq", "contraction_rate", "q_star", "horizon_bound", "horizon_bound_array",
