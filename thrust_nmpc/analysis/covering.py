@@ -221,7 +221,7 @@ class FlightFamily(CertificateFamily):
 
 
 def _paper(design, bound, optimize, delta_rule, alpha_min):
-    spec = design.spec if isinstance(design, Design) else design
+    spec = getattr(design, "spec", design)          # a certified design, or its spec
     if optimize:
         return OptimizedFamily(spec, bound, delta_rule, alpha_min)
     return PaperFamily(spec, bound, delta_rule)
@@ -232,7 +232,7 @@ def _flight(design, bound, optimize, delta_rule, alpha_min):
         raise ParameterError("the inner-loop design's certificate has no tuning to optimise here (its LQR, κ and "
                              "δ are fixed by the design file): take its own certificate (optimize=False; "
                              "thrust-nmpc tune horizon FILE --cover)")
-    return FlightFamily(design if isinstance(design, FlightDesign) else certify_flight(design))
+    return FlightFamily(design if hasattr(design, "spec") else design.certify())   # a spec is certified first
 
 
 #: the certificate family of each kind of design or spec (one registration per kind)

@@ -277,7 +277,12 @@ class Design(CertifiedDesign):
             "horizon_certified": bool(self.horizon_certified),
             "lyapunov_residual": self.lyapunov_residual,
             "delta_box_max": self.delta_box_max,
+            "delta_exact": self._admissible_level().to_dict(),   # the largest admissible X_f level, proved
         }
+
+    def _admissible_level(self):
+        from .terminal_set import admissible_level
+        return admissible_level(self.P, self.spec.gains, self.spec.vehicle)
 
     # ------------------------------------------------------------ the design-kind protocol
     prediction_model = "thrust_nmpc.nmpc.prediction:TranslationalModel"
@@ -322,8 +327,7 @@ class Design(CertifiedDesign):
 
     def _exact_level_line(self) -> str:
         """The largest admissible X_f level (u_loc ∈ U for every ψ): proved, with the gridded estimate."""
-        from .terminal_set import admissible_level
-        lv = admissible_level(self.P, self.spec.gains, self.spec.vehicle)
+        lv = self._admissible_level()
         return (f"  δ* exact     {lv.delta:.10g}   proved (trust-region duals, exact arithmetic; {lv.binding} bind): "
                 f"the largest level with u_loc ∈ U (4) for every ψ; gridded estimate {lv.gridded:.10g} "
                 f"(gap {lv.grid_gap:.1e})")

@@ -9,20 +9,15 @@ from .common import EXIT_FAILED, EXIT_OK, int_at_least, positive_int
 
 
 def run(args) -> int:
-    from ..certificates.design import Design
-    from ..certificates.flight import certify_spec
-    from ..certificates.terminal_set import admissible_level
     from ..io.designs import load_spec
     from ..reports.certificate import audit, certificate_text, verdict
 
     spec = load_spec(args.file)
-    d = certify_spec(spec)
+    d = spec.certify()
     rep = None if args.no_audit else audit(d, n_states=args.samples, n_psi=args.psi, seed=args.seed)
     ok, _ = verdict(d, rep)
     if args.json:
         out = d.to_dict()
-        if isinstance(d, Design):          # the largest admissible X_f level: proved, and the gridded estimate
-            out["delta_exact"] = admissible_level(d.P, d.spec.gains, d.spec.vehicle).to_dict()
         out["audit"] = None if rep is None else rep.to_dict()
         out["certified"] = bool(ok)
         print(json.dumps(out, indent=2))
