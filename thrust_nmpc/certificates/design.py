@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -163,6 +164,8 @@ class ControllerSpec(DesignSpec):
     name : str
         Label for reports.
     """
+
+    paper_bounds: ClassVar[bool] = True    # the horizon bounds of .horizon and .optimize apply
 
     scheme: str
     vehicle: Vehicle

@@ -11,7 +11,8 @@ implement them (and, if it certifies a new prediction model, that model's class 
 :mod:`thrust_nmpc.nmpc`).
 
 :class:`DesignSpec` — ``scheme`` ("nmpc-t" or "u-nmpc"), ``vehicle``, ``N``, ``name``,
-``replace(**changes)``, and :meth:`DesignSpec.certify`.
+``replace(**changes)``, :meth:`DesignSpec.certify`, and ``paper_bounds`` (whether the paper's horizon
+bounds of :mod:`.horizon` and :mod:`.optimize` apply to it).
 
 :class:`CertifiedDesign` —
 
@@ -63,6 +64,11 @@ class SublevelCertificate:
 
 class DesignSpec(ABC):
     """What the designer chooses for one design kind (module doc)."""
+
+    #: the paper's horizon bounds (:mod:`.horizon`, :mod:`.optimize`: growth, Lyapunov, (43)-(49),
+    #: all built on u_loc (22) of model (1)) apply to this spec; a kind with a prediction model of
+    #: its own certifies its horizon itself (:attr:`CertifiedDesign.carries_horizon_certificate`)
+    paper_bounds: ClassVar[bool] = False
 
     @abstractmethod
     def certify(self) -> "CertifiedDesign":

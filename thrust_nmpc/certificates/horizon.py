@@ -228,7 +228,7 @@ def horizon_certificate(spec: ControllerSpec, bound: str = "growth", delta_rule:
     """Certificate of ``bound`` for ``spec`` at horizon ``N`` (default ``spec.N``)."""
     if bound not in BOUNDS:
         raise ParameterError(f"bound={bound!r} is not one of {BOUNDS}")
-    if not isinstance(spec, ControllerSpec):
+    if not getattr(spec, "paper_bounds", False):
         raise ParameterError(f"{getattr(spec, 'name', spec)!r} is not one of the paper's designs: the bounds here need "
                              "u_loc (22); an inner-loop design's certificate is computed by thrust-nmpc certify FILE "
                              "(and tune horizon FILE --cover)")

@@ -69,7 +69,7 @@ class AxisProblem:
 
     @classmethod
     def from_spec(cls, spec: ControllerSpec) -> "AxisProblem":
-        if not isinstance(spec, ControllerSpec):
+        if not getattr(spec, "paper_bounds", False):
             raise ParameterError(f"the optimiser tunes the gains and M of the paper's designs; {getattr(spec, 'name', spec)!r} "
                                  "is not one (an inner-loop design's certificate: thrust-nmpc tune horizon FILE)")
         Q = spec.Q

@@ -236,14 +236,13 @@ def cmd_optimize(a) -> int:
 
 def cmd_horizon_cover(a) -> int:
     from ..analysis.covering import certificate_family
-    from ..certificates.design import ControllerSpec
     from ..certificates.horizon import BOUNDS
     from ..errors import ParameterError
     if a.N is not None or a.x0 is not None:
         raise ParameterError("--cover searches the horizon for its states; --N fixes the horizon and --x0 checks a "
                              "state at it: give --cover alone (put the state in --cover)")
     spec = _load(a.design)
-    bounds = BOUNDS if isinstance(spec, ControllerSpec) else (None,)
+    bounds = BOUNDS if spec.paper_bounds else (None,)
     results = [_cover(certificate_family(spec, b or "growth", delta_rule=DELTA_CHOICES[a.delta]), a) for b in bounds]
     if a.json:
         print(json.dumps([r.to_dict() for r in results], indent=2, default=float))
