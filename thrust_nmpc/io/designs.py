@@ -65,7 +65,7 @@ FLIGHT_DESIGN_KEYS = {"name", "description", "scheme", "model", "vehicle", "Q", 
 REQUIRED_FLIGHT_KEYS = {"scheme", "model", "vehicle", "Q", "R", "N"}
 PAPER_KEYS = {"P", "delta", "r2", "rho", "c", "gamma", "N0", "N_U", "table"}
 REQUIRED_DESIGN_KEYS = {"scheme", "vehicle", "Q", "R", "U", "K1", "K2", "M", "N"}
-VEHICLE_KEYS = {"name", "g", "dt", "T_limit", "eps_c_deg", "description", "inner_loop"}
+VEHICLE_KEYS = {"name", "g", "dt", "T_limit", "eps_c_deg", "description", "inner_loop", "crazyflie"}
 REQUIRED_VEHICLE_KEYS = {"g", "dt", "T_limit", "eps_c_deg"}
 
 
