@@ -4,7 +4,8 @@ Subcommands: ``certify FILE`` (Propositions 1-4 and the numerical audit of a des
 ``tune grid|tables|optimize|horizon`` (Section V and the horizon certificates), ``run`` (closed
 loops of scenario files; ``python -m thrust_nmpc.scenarios`` is the same command), ``identify
 LOG.csv`` (the inner loop's time constants and gains from a log), ``campaign roa|rays|montecarlo``
-(regions of attraction and Monte-Carlo campaigns on Dask).
+(regions of attraction and Monte-Carlo campaigns on Dask), ``fly SCENARIO --uri URI|--sim rotorpy``
+(fly a controller on a Crazyflie from this computer, or on the simulated one).
 Exit codes: 0 success, 1 a certificate or run failed, 2 bad input, 130 interrupted.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import campaign, certify, identify, run, tune
+from . import campaign, certify, fly, identify, run, tune
 from .common import guarded
 
 
@@ -27,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_parser(sub)
     identify.add_parser(sub)
     campaign.add_parser(sub)
+    fly.add_parser(sub)
     return p
 
 

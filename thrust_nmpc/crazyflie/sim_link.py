@@ -169,6 +169,11 @@ class SimulatedLink(CrazyflieLink):
             return True
         return False
 
+    def truth(self):
+        """The simulated vehicle's true [p, v] (lab frame) and (φ, θ, ψ) now (only a simulator has it)."""
+        rp = self.vehicle.rp
+        return np.r_[rp["x"], rp["v"]], self.vehicle.attitude()
+
     # ---------------------------------------------------------------- commands
     def _check_up(self) -> None:
         if not self.connected:

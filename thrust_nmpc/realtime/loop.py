@@ -161,13 +161,14 @@ class RealTimeLoop:
         self.max_consecutive_misses = checks.integer("max_consecutive_misses", max_consecutive_misses, low=1)
         self.stop = stop or threading.Event()
         self.switch_interval_s = switch_interval_s
+        self.stats = LoopStats(self.period)
 
     def run(self, steps: int | None, measure, compute, send, fallback, late=None, on_step=None,
             t0: float | None = None) -> tuple[LoopStats, str | None]:
         """Run ``steps`` steps (None: until a callable raises :class:`StopLoop` or ``stop`` is set);
         returns the statistics and why it stopped (None: all steps done).  Ctrl-C propagates (the
         caller lands the vehicle); the worker thread is left to finish its call."""
-        stats = LoopStats(self.period)
+        stats = self.stats = LoopStats(self.period)
         worker = _Worker()
         pending = None                  # (k, box, done) of a compute that missed its deadline
         prev_switch = sys.getswitchinterval()
