@@ -81,6 +81,13 @@ def add_parser(sub) -> None:
                    help="send the set-point at t_k+1 (the one-step delay the designs model; default) or once ready")
     p.add_argument("--takeoff-s", type=checks.cli_type(checks.number, "--takeoff-s", low=0.0, low_open=True),
                    default=2.0, help="take-off duration [s] (default 2)")
+    p.add_argument("--goto-s", type=checks.cli_type(checks.number, "--goto-s", low=0.0, low_open=True),
+                   default=2.0, help="duration of the flight to the start point [s] (default 2)")
+    p.add_argument("--land-s", type=checks.cli_type(checks.number, "--land-s", low=0.0, low_open=True),
+                   default=2.5, help="landing duration [s] (default 2.5)")
+    p.add_argument("--handover-radius", type=checks.cli_type(checks.number, "--handover-radius", low=0.0,
+                                                              low_open=True), default=0.02,
+                   help="hand over to the NMPC within this distance of the start point [m] (default 0.02)")
     sim = p.add_argument_group("simulated Crazyflie (--sim)")
     sim.add_argument("--latency", type=checks.cli_type(checks.number, "--latency", low=0.0, high=1.0), default=0.004,
                      help="link latency each way [s] (default 0.004)")
@@ -172,6 +179,7 @@ def run(args) -> int:
     overrun = tuple(int(round(f.at_s / dt)) for f in _faults(args) if f.kind == "solve-overrun")
     options = FlightOptions(reference=tuple(args.reference), steps=args.steps, send_at=args.send_at,
                             dry_run=args.dry_run, dry_run_s=args.dry_run_s, limits=limits, takeoff_s=args.takeoff_s,
+                            goto_s=args.goto_s, land_s=args.land_s, handover_radius=args.handover_radius,
                             overrun_steps=overrun)
     clock = Clock(args.clock_scale)
     link = _link(args, sc, cfg, clock)

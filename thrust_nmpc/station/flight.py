@@ -472,7 +472,7 @@ class _Flight:
             self.link.send_notify_setpoint_stop()
             self.link.land(float(self.pad[2]), self.o.land_s)
             self.event(f"hand-back: notify-setpoint-stop, high-level land in {self.o.land_s:g} s")
-            end = self.clock.now() + self.o.land_s + 0.8
+            end = self.clock.now() + 1.3 * self.o.land_s + 0.2
             while self.clock.now() < end:
                 self.clock.sleep(0.05)
             self.link.hl_stop()
@@ -493,6 +493,25 @@ class _Flight:
                             backend=ctrl.backend if ctrl is not None else "", setup_s=ctrl.setup_s if ctrl else 0.0)
 
 
+PEAK_SPEED = 35 / 16     # max of σ'(s) of the 7th-order smoothstep: peak speed = 2.19 distance / duration
+
+
+def _check_plan(f: _Flight) -> None:
+    """The high-level segments stay below the speed limit (else the supervisor would land at once)."""
+    lim = f.o.limits
+    if not lim.inside(f.start_point):
+        raise ParameterError(f"the start point reference + x0 = {np.round(f.start_point, 3).tolist()} m is outside "
+                             f"the geofence [{list(lim.fence_min)}, {list(lim.fence_max)}]")
+    for what, dist, dur, opt in (("take-off", f.start_point[2] - lim.fence_min[2], f.o.takeoff_s, "takeoff_s"),
+                                 ("go-to", float(np.linalg.norm(f.start_point[:2])), f.o.goto_s, "goto_s"),
+                                 ("landing", f.start_point[2] - lim.fence_min[2], f.o.land_s, "land_s")):
+        peak = PEAK_SPEED * max(0.0, dist) / dur
+        if peak > 0.7 * lim.speed_max:
+            raise ParameterError(f"{opt}={dur:g} s: the {what} of {dist:.2f} m would peak at {peak:.2f} m/s, above "
+                                 f"70 % of the speed limit {lim.speed_max:g} m/s; give it at least "
+                                 f"{PEAK_SPEED * dist / (0.7 * lim.speed_max):.2f} s")
+
+
 def fly(scenario, link, config: CrazyflieConfig | None = None, options: FlightOptions | None = None,
         controller: FlightController | None = None) -> FlightResult:
     """Fly ``scenario`` (a :class:`~thrust_nmpc.simulation.scenario.Scenario`) on ``link`` (module
@@ -508,6 +527,7 @@ def fly(scenario, link, config: CrazyflieConfig | None = None, options: FlightOp
         if settings.on_failure == "raise":
             settings = settings.replace(on_failure="shift")
         ctrl = FlightController(scenario.design, settings, state_constraints=scenario.state_constraints)
+    _check_plan(f)
     outcome, code = "completed", EXIT_COMPLETED
     try:
         link.connect()
