@@ -22,7 +22,7 @@ Crazyflie in a thread on the wall clock behind the same link, with the file's me
 seed, ``--latency``, ``--jitter`` and ``--loss``; ``--clock-scale K`` runs it K times faster than real
 time (for tests: the timing is then not the real one); ``--sim-fault KIND@SECONDS[=VALUE]`` injects
 ``stale-log``, ``link-lost``, ``low-battery`` (=volts), ``push`` (=m/s²: a gust out of the geofence),
-``tilt`` (=rad/s kick) or ``solve-overrun`` (the solve at that time made 1.5 Δt late), SECONDS after
+``tilt`` (=rad/s kick) or ``solve-overrun`` (the solve at that time made 1.2 Δt late), SECONDS after
 the take-off command.
 
 Writes in ``--out`` (default ``out/fly``): ``SCENARIO.csv`` (one row per period of the NMPC, the
@@ -166,7 +166,7 @@ def _link(args, sc, cfg, clock):
 def run(args) -> int:
     from ..crazyflie.config import load_crazyflie_config
     from ..realtime.clock import Clock
-    from ..station.flight import FlightController, FlightOptions, fly
+    from ..station.flight import FlightController, FlightOptions, check_plan, fly
     from ..station.supervisor import SafetyLimits
     setup_logging(verbose=not args.quiet)
     path, sc = _scenario(args)
@@ -181,6 +181,7 @@ def run(args) -> int:
                             dry_run=args.dry_run, dry_run_s=args.dry_run_s, limits=limits, takeoff_s=args.takeoff_s,
                             goto_s=args.goto_s, land_s=args.land_s, handover_radius=args.handover_radius,
                             overrun_steps=overrun)
+    check_plan(sc, options)
     clock = Clock(args.clock_scale)
     link = _link(args, sc, cfg, clock)
     out = OutputDir(args.out, "fly " + args.scenario, expect=[f"{path.stem}.csv", f"{path.stem}-samples.csv",

@@ -68,6 +68,7 @@ class EmulatedFirmware:
         self.target = target if target is not None else RecordingTarget()
         self.clock = clock
         self.sent: list[tuple[int, int, bytes]] = []          # (port, channel, data) cflib sent
+        self.commands: list[tuple[float, tuple]] = []         # the decoded commands handed to the target
         self.incoming: queue.Queue = queue.Queue()            # (header, data) to cflib
         self.log_toc = [(LOG_TYPE_ID["float"], n) for n in LOG_VARIABLES]
         self.param_toc = list(PARAMETERS)
@@ -77,6 +78,12 @@ class EmulatedFirmware:
         self._lock = threading.Lock()
         if hasattr(self.target, "emit"):
             self.target.emit = self._emit
+        self._deliver = self.target.deliver
+        self.target_deliver = self._record
+
+    def _record(self, now, command):
+        self.commands.append((now, command))
+        self._deliver(now, command)
 
     # ---------------------------------------------------------------- to cflib
     def _reply(self, port: int, channel: int, data: bytes) -> None:
@@ -120,7 +127,7 @@ class EmulatedFirmware:
         if channel == 1 and data[:1] == b"\x00":  # VERSION_COMMAND / getProtocolVersion
             self._reply(PORT["platform"], 1, bytes([0, PROTOCOL_VERSION]))
         elif channel == 0 and data[:1] == b"\x01":
-            self.target.deliver(now, ("arm", bool(data[1])))
+            self.target_deliver(now, ("arm", bool(data[1])))
 
     def _toc(self, port, data, items, element):
         cmd = data[0]
@@ -193,12 +200,12 @@ class EmulatedFirmware:
             name = self.param_toc[ident]
             (value,) = struct.unpack(_PARAM_FMT[PARAMETERS[name][0]], data[2:])
             self.params[name] = value
-            self.target.deliver(now, ("param", name, value))
+            self.target_deliver(now, ("param", name, value))
             self._reply(PORT["param"], 2, data)
 
     def _supervisor(self, channel, data, now):
         if channel == 1 and data[:1] == b"\x01":  # crtp_supervisor.c: CMD_ARM_SYSTEM, doArm = data[1]
-            self.target.deliver(now, ("arm", bool(data[1])))
+            self.target_deliver(now, ("arm", bool(data[1])))
 
     def _mem(self, channel, data, now):
         if channel == 0 and data[:1] == b"\x01":  # CMD_INFO_NBR: no memories
@@ -207,26 +214,26 @@ class EmulatedFirmware:
     def _setpoint(self, channel, data, now):
         if channel == 0:
             s = decode_legacy_setpoint(data)
-            self.target.deliver(now, ("legacy", s.roll, s.pitch, s.yaw, s.thrust))
+            self.target_deliver(now, ("legacy", s.roll, s.pitch, s.yaw, s.thrust))
 
     def _generic(self, channel, data, now):
         kind, f = decode_generic(channel, data)
         if kind == "notify_setpoint_stop":
-            self.target.deliver(now, ("notify_stop",))
+            self.target_deliver(now, ("notify_stop",))
         elif kind == "stop":
-            self.target.deliver(now, ("stop",))
+            self.target_deliver(now, ("stop",))
         elif kind == "manual":
-            self.target.deliver(now, ("manual", f))
+            self.target_deliver(now, ("manual", f))
 
     def _high_level(self, channel, data, now):
         name, f = decode_high_level(data)
         if name in ("takeoff", "land"):
             yaw = None if f["use_current_yaw"] else f["yaw"]
-            self.target.deliver(now, (name, None, None, f["height"], yaw, f["duration"]))
+            self.target_deliver(now, (name, None, None, f["height"], yaw, f["duration"]))
         elif name == "go_to":
-            self.target.deliver(now, ("go_to", f["x"], f["y"], f["z"], f["yaw"], f["duration"]))
+            self.target_deliver(now, ("go_to", f["x"], f["y"], f["z"], f["yaw"], f["duration"]))
         elif name == "stop":
-            self.target.deliver(now, ("hl_stop",))
+            self.target_deliver(now, ("hl_stop",))
         self._reply(PORT["setpoint_hl"], channel, bytes([data[0], 0, 0, 0]))
 
 

@@ -39,6 +39,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -56,7 +57,7 @@ from .supervisor import SafetyLimits, Supervisor, tilt_angle
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FlightOptions", "FlightResult", "FlightController", "fly", "EXIT_COMPLETED", "EXIT_ENDED_EARLY",
+__all__ = ["FlightOptions", "FlightResult", "FlightController", "fly", "check_plan", "EXIT_COMPLETED", "EXIT_ENDED_EARLY",
            "EXIT_INTERRUPTED"]
 
 EXIT_COMPLETED, EXIT_ENDED_EARLY, EXIT_INTERRUPTED = 0, 1, 130
@@ -361,7 +362,7 @@ class _Flight:
         def compute(k, m):
             x, psi = m
             if k in overrun:
-                time.sleep(1.5 * self.dt / self.clock.scale)
+                time.sleep(1.2 * self.dt / self.clock.scale)
             u = ctrl.make_step(x, psi)
             infos[k] = ctrl.last
             return u
@@ -488,7 +489,8 @@ class _Flight:
 
     def result(self, outcome: str, exit_code: int, ctrl) -> FlightResult:
         summary = self.stats.summary() if self.stats is not None else {}
-        return FlightResult(self.sc.name, self.sc.controller, pd.DataFrame(self.rows), pd.DataFrame(self.sample_rows),
+        return FlightResult(self.sc.name, self.sc.controller, pd.DataFrame(list(self.rows)),
+                            pd.DataFrame(list(self.sample_rows)),       # a copy: the link's thread may still append
                             list(self.events), summary, outcome, exit_code,
                             backend=ctrl.backend if ctrl is not None else "", setup_s=ctrl.setup_s if ctrl else 0.0)
 
@@ -496,15 +498,21 @@ class _Flight:
 PEAK_SPEED = 35 / 16     # max of σ'(s) of the 7th-order smoothstep: peak speed = 2.19 distance / duration
 
 
-def _check_plan(f: _Flight) -> None:
-    """The high-level segments stay below the speed limit (else the supervisor would land at once)."""
+def check_plan(scenario, options: FlightOptions) -> None:
+    """The start point is inside the geofence and the high-level segments stay below 70 % of the
+    speed limit (else the supervisor would land at once): a ParameterError naming the option."""
+    start = np.asarray(options.reference, float) + scenario.x0[:3]
+    _check_plan(SimpleNamespace(o=options, start_point=start))
+
+
+def _check_plan(f) -> None:
     lim = f.o.limits
     if not lim.inside(f.start_point):
         raise ParameterError(f"the start point reference + x0 = {np.round(f.start_point, 3).tolist()} m is outside "
                              f"the geofence [{list(lim.fence_min)}, {list(lim.fence_max)}]")
-    for what, dist, dur, opt in (("take-off", f.start_point[2] - lim.fence_min[2], f.o.takeoff_s, "takeoff_s"),
+    for what, dist, dur, opt in (("take-off", f.start_point[2], f.o.takeoff_s, "takeoff_s"),     # from a pad at z = 0
                                  ("go-to", float(np.linalg.norm(f.start_point[:2])), f.o.goto_s, "goto_s"),
-                                 ("landing", f.start_point[2] - lim.fence_min[2], f.o.land_s, "land_s")):
+                                 ("landing", f.start_point[2], f.o.land_s, "land_s")):
         peak = PEAK_SPEED * max(0.0, dist) / dur
         if peak > 0.7 * lim.speed_max:
             raise ParameterError(f"{opt}={dur:g} s: the {what} of {dist:.2f} m would peak at {peak:.2f} m/s, above "
