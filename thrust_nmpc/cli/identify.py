@@ -15,6 +15,11 @@ both, and a TOML snippet (table ``[inner_loop]``, keys ``tau_roll``, ``gain_roll
 vehicle or scenario file; ``--out FILE`` also writes the snippet there.  Exit code 0 when every
 fit explains the log (R² >= ``--min-r2``), 1 when one does not, 2 on a bad log (missing columns,
 too short, NaN, irregular time: the message names it).
+
+``--thrust [proportional|affine|quadratic]`` fits the ``[crazyflie]`` thrust map (T [m/s²] of the
+16-bit thrust command) instead, from a log of ``thrust-nmpc fly`` (``SCENARIO-samples.csv``: every
+sample, with ``thrust_cmd``, ``az_g``, ``phi``, ``theta``, ``vbat``; ``thrust_nmpc/analysis/thrust_map.py``)
+and prints a ``[crazyflie]`` snippet to paste into the vehicle file.
 """
 
 from __future__ import annotations
@@ -44,6 +49,11 @@ def add_parser(sub) -> None:
                    help="exit 1 when a fit without dead time explains less than this (default 0.9)")
     p.add_argument("--out", default=None, help="also write the TOML snippet to this file")
     p.add_argument("--json", action="store_true", help="print the fits as JSON instead of text")
+    p.add_argument("--thrust", nargs="?", const="proportional", default=None,
+                   choices=["proportional", "affine", "quadratic"],
+                   help="fit the [crazyflie] thrust map T <- 16-bit command instead, from a log of thrust-nmpc fly "
+                        "(thrust_nmpc/analysis/thrust_map.py; default model proportional, the battery-compensated "
+                        "firmware's)")
     p.set_defaults(func=run)
 
 
@@ -58,7 +68,29 @@ def _read(path: str):
         raise ParameterError(f"LOG {path}: not a readable CSV table ({exc})") from None
 
 
+def _thrust(args, df) -> int:
+    from ..analysis.thrust_map import fit_thrust_map
+    fit = fit_thrust_map(df, args.thrust)
+    snippet = fit.toml(Path(args.log).name)
+    if args.out:
+        output_file(args.out).write_text(snippet)
+    if args.json:
+        print(json.dumps({k: v for k, v in asdict(fit).items()}, indent=1))
+    else:
+        names = ("c0", "c1", "c2")
+        print(f"{args.log}: {fit.samples} samples, thrust map T = " + " + ".join(
+            f"{n} c^{i}" for i, n in enumerate(names[:len(fit.coefficients)])) + " (c = command / 65535)")
+        for n, v, e in zip(names, fit.coefficients, fit.std_errors):
+            print(f"  {n} = {v:.5g} ± {e:.2g} m/s²")
+        print(f"  hover (T = 9.81) at command {fit.hover_command}; RMS residual {fit.rms:.3g} m/s²")
+        print()
+        print(snippet, end="")
+    return EXIT_OK
+
+
 def run(args) -> int:
+    if args.thrust:
+        return _thrust(args, _read(args.log))
     from ..analysis.identification import identify, log_axes, toml_snippet
     if args.max_delay < 0:
         raise ParameterError(f"--max-delay {args.max_delay:g} must be >= 0")

@@ -33,7 +33,8 @@ loop's scale (checked against rotorpy's ``step`` in the tests).
 * the state estimate logged at the log period: the true state plus seeded noise (``noise_std``:
   position, velocity, yaw), in the firmware's units and signs (:func:`.conventions.estimate_from_state`:
   legacy pitch inverted), ``stateEstimate.az`` [g] from the velocity change, ``pm.vbat`` from a battery
-  model (drain and sag under load) and ``stabilizer.thrust``; ``kalman.varX..Z`` decay after
+  model (drain and sag under load) and ``stabilizer.thrust`` (the legacy command, or under the
+  high-level commander the command that makes its thrust); ``kalman.varX..Z`` decay after
   ``kalman.resetEstimation``.
 
 Thrust: the legacy command c produces T = ``thrust_gain`` · map(c) [m/s²] with the vehicle file's
@@ -187,6 +188,7 @@ class SimulatedCrazyflie:
         self.yaw_des = float(self.p.yaw0)
         self.last_setpoint_t = -math.inf
         self.plan: _Plan | None = None
+        self.hl_thrust_cmd = 0
         self.flight_t0: float | None = None       # first command: faults are timed from here
         self.vbat_drain = 0.0
         self.estimator_reset_t = -math.inf
@@ -341,6 +343,8 @@ class SimulatedCrazyflie:
                 return None                       # landed: idle on the pad until stopped
             out = self.position_controller.update(t, self.rp, flat)
             control = {"cmd_thrust": out["cmd_thrust"], "cmd_q": out["cmd_q"]}
+            # the firmware's stabilizer.thrust: the command that makes this thrust with the true map
+            self.hl_thrust_cmd = self.p.thrust_map.command(out["cmd_thrust"] / self.mass / self.p.thrust_gain)
             return self.vehicle.get_cmd_motor_speeds(self.rp, control)
         return None
 
@@ -409,7 +413,8 @@ class SimulatedCrazyflie:
         values["stateEstimate.az"] = float((self.rp["v"][2] - self._v_prev[2]) / dt / 9.81)
         self._v_prev = self.rp["v"].copy()
         values["pm.vbat"] = self.battery()
-        values["stabilizer.thrust"] = float(self.setpoint[3]) if self.mode == "rpyt" else 0.0
+        values["stabilizer.thrust"] = float(self.setpoint[3] if self.mode == "rpyt" else
+                                            self.hl_thrust_cmd if self.mode == "hl" else 0)
         since = self.t - self.estimator_reset_t
         var = 1e-6 + (0.5 * math.exp(-since / (self.p.estimator_settle_s / 5)) if since >= 0 else 0.0)
         values.update({"kalman.varX": var, "kalman.varY": var, "kalman.varZ": var})
