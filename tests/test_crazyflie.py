@@ -223,7 +223,8 @@ def test_generic_and_high_level_commands_on_the_wire(cflib_over_emulator):
     link.send_setpoint(1.0, 2.0, 3.0, 4000)
     link.send_notify_setpoint_stop()
     time.sleep(0.1)
-    assert [c for _, c in fw.target.commands[-2:]] == [c for _, c in sim.sent[-2:]]
+    wire = [c for _, c in fw.target.commands if c[0] != "param"]    # cflib writes parameters from its own thread
+    assert wire[-2:] == [c for _, c in sim.sent[-2:]]
 
 
 def test_log_blocks_on_the_wire(cflib_over_emulator):

@@ -53,7 +53,7 @@ from ..errors import ParameterError, SolveError
 from ..nmpc.controller import Controller
 from ..realtime.loop import SEND_POLICIES, RealTimeLoop, StopLoop
 from ..simulation.closed_loop import INPUT_COLUMNS, STATE_COLUMNS
-from .supervisor import SafetyLimits, Supervisor, tilt_angle
+from .supervisor import SafetyLimits, Supervisor
 
 log = logging.getLogger(__name__)
 
@@ -567,6 +567,11 @@ def fly(scenario, link, config: CrazyflieConfig | None = None, options: FlightOp
         except KeyboardInterrupt:
             f.event("Ctrl-C: landing")
             outcome, code = "interrupted (Ctrl-C): landed", EXIT_INTERRUPTED
+            f.land(emergency=True)
+        except Exception as exc:                 # whatever went wrong in the air: land first, then report it
+            log.exception("flight error")
+            f.event(f"error: {exc!r}; landing")
+            outcome, code = f"error: {exc}", EXIT_ENDED_EARLY
             f.land(emergency=True)
     except KeyboardInterrupt:
         f.event("Ctrl-C")
