@@ -175,4 +175,3 @@ def test_missing_axis_file_and_poor_fit(tmp_path, capsys):
     assert "axis thrust: the log needs a command column (T_cmd or T)" in capsys.readouterr().err
     with pytest.raises(ParameterError, match="at least 10"):
         fit_first_order(np.r_[0, 1, 1], np.r_[0, 0.5, 0.7], 0.01)
-
