@@ -20,7 +20,8 @@ periods) or a lost link; Ctrl-C lands (twice: motors off).
 ``--uri`` needs cflib (``pip install 'thrust_nmpc[crazyflie]'``).  ``--sim rotorpy`` flies rotorpy's
 Crazyflie in a thread on the wall clock behind the same link, with the file's measurement noise and
 seed, ``--latency``, ``--jitter`` and ``--loss``; ``--clock-scale K`` runs it K times faster than real
-time (for tests: the timing is then not the real one); ``--sim-fault KIND@SECONDS[=VALUE]`` injects
+time (for tests: the timing is then not the real one); ``--sim-link cflib`` puts cflib's whole stack
+(the radio's code path) between the station and the simulated vehicle, over the emulated firmware; ``--sim-fault KIND@SECONDS[=VALUE]`` injects
 ``stale-log``, ``link-lost``, ``low-battery`` (=volts), ``push`` (=m/s²: a gust out of the geofence),
 ``tilt`` (=rad/s kick) or ``solve-overrun`` (the solve at that time made 1.2 Δt late), SECONDS after
 the take-off command.
@@ -104,6 +105,9 @@ def add_parser(sub) -> None:
                      help="produced / mapped thrust of the simulated vehicle (default 1)")
     sim.add_argument("--sim-fault", action="append", default=[], metavar="KIND@SECONDS[=VALUE]",
                      help="inject a fault (repeatable; see above)")
+    sim.add_argument("--sim-link", choices=["direct", "cflib"], default="direct",
+                     help="direct: the simulated link (latency, jitter, loss, faults); cflib: cflib's whole stack "
+                          "over the emulated firmware (thrust_nmpc/crazyflie/emulator.py) to the same simulated vehicle")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -154,6 +158,8 @@ def _link(args, sc, cfg, clock):
         params = SimParams(inner_rate_hz=args.inner_rate, noise_std=tuple(plant.noise_std) if plant else (0.0, 0.0, 0.0),
                            seed=plant.seed if plant else 0, thrust_gain=args.sim_thrust_gain, faults=faults,
                            thrust_map=cfg.thrust_map)
+        if args.sim_link == "cflib":
+            return _cflib_to_simulator(clock, params, args)
         return SimulatedLink(clock, params, LinkQuality(args.latency, args.jitter, args.loss, seed=params.seed))
     check_uri(args.uri)
     if args.sim_fault:
@@ -161,6 +167,32 @@ def _link(args, sc, cfg, clock):
     from ..crazyflie.cflib_link import CflibLink, require_cflib
     require_cflib()
     return CflibLink(clock, args.uri)
+
+
+def _cflib_to_simulator(clock, params, args):
+    """cflib over the emulated firmware to the simulated vehicle (``--sim-link cflib``)."""
+    if args.sim_fault or args.loss or args.latency != 0.004 or args.jitter != 0.002:
+        raise ParameterError("--sim-link cflib has no simulated radio: --sim-fault, --latency, --jitter and --loss "
+                             "need --sim-link direct")
+    from ..crazyflie.cflib_link import CflibLink, require_cflib
+    from ..crazyflie.emulator import EmulatedFirmware, register
+    from ..crazyflie.simulator import SimulatedCrazyflie
+    require_cflib()
+    vehicle = SimulatedCrazyflie(clock, params)
+    link = CflibLink(clock, register("fly", EmulatedFirmware(vehicle, clock)))
+    connect, close = link.connect, link.close
+
+    def connect_and_start(timeout: float = 10.0):
+        vehicle.start()
+        connect(timeout)
+
+    def close_and_stop():
+        try:
+            close()
+        finally:
+            vehicle.stop()
+    link.connect, link.close = connect_and_start, close_and_stop
+    return link
 
 
 def run(args) -> int:
