@@ -50,8 +50,8 @@ def _fly(flight_setup, faults=(), scale=2.0, limits=None, quality=None, sim=None
     clock = Clock(scale)
     params = SimParams(inner_rate_hz=100 if scale != 1 else 250, estimator_settle_s=0.2, thrust_map=cfg.thrust_map,
                        faults=tuple(faults), **(sim or {}))
-    link = SimulatedLink(clock, params, quality or LinkQuality())
-    o = FlightOptions(**{**FAST, **options, "limits": limits or SafetyLimits()})
+    link = SimulatedLink(clock, params, quality or LinkQuality(max_sim_lag_s=1.0))
+    o = FlightOptions(**{**FAST, **options, "limits": limits or SafetyLimits(stale_periods=5)})
     return fly(sc, link, cfg, o, controller=ctrl), link
 
 
@@ -65,7 +65,7 @@ def _commands_after(link, kind):
 
 def test_stale_log_stops_the_setpoints_and_lands(flight_setup):
     res, link = _fly(flight_setup, [SimFault("stale-log", NMPC_AT)])
-    assert res.exit_code == 1 and res.outcome.startswith("stop-and-land: stale measurement")
+    assert res.exit_code == 1 and res.outcome.startswith("stop-and-land: stale measurement"), res.outcome
     assert _landed(res) and len(res.log) > 1                  # the log of the flight so far is kept
     kinds = [c[0] for _, c in link.sent]
     i = len(kinds) - 1 - kinds[::-1].index("legacy")          # after the last set-point: hand back and land
@@ -74,7 +74,7 @@ def test_stale_log_stops_the_setpoints_and_lands(flight_setup):
 
 
 def test_lost_link_lands_and_the_firmware_watchdog_levels_out(flight_setup):
-    res, link = _fly(flight_setup, [SimFault("link-lost", NMPC_AT)], quality=LinkQuality(loss_timeout_s=0.15))
+    res, link = _fly(flight_setup, [SimFault("link-lost", NMPC_AT)], quality=LinkQuality(loss_timeout_s=0.15, max_sim_lag_s=1.0))
     assert res.exit_code == 1 and "link lost" in res.outcome
     assert any("watchdog levels out after 0.5 s" in e["event"] for e in res.events)
     v = link.vehicle                                          # what the vehicle does next, on its own
@@ -95,12 +95,13 @@ def test_low_battery_lands_in_flight_and_refuses_take_off(flight_setup):
 
 def test_geofence_breach_lands(flight_setup):
     res, _ = _fly(flight_setup, [SimFault("push", NMPC_AT, 6.0)],
-                  limits=SafetyLimits(fence_min=(-1, -1, -0.1), fence_max=(1, 0.4, 1.5), speed_max=5.0))
+                  limits=SafetyLimits(fence_min=(-1, -1, -0.1), fence_max=(1, 0.4, 1.5), speed_max=5.0,
+                                      stale_periods=5))
     assert res.exit_code == 1 and res.outcome.startswith("land: geofence") and _landed(res)
 
 
 def test_tilt_limit_lands(flight_setup):
-    res, _ = _fly(flight_setup, [SimFault("tilt", NMPC_AT, 60.0)], limits=SafetyLimits(speed_max=5.0))
+    res, _ = _fly(flight_setup, [SimFault("tilt", NMPC_AT, 60.0)], limits=SafetyLimits(speed_max=5.0, stale_periods=5))
     assert res.exit_code == 1 and res.outcome.startswith("land: tilt limit") and _landed(res)
 
 
@@ -141,7 +142,7 @@ def vehicle_commands(fw):
 
 def test_one_flight_on_the_wall_clock_with_a_solve_overrun(flight_setup):
     """Real time, the files' noise and the NMPC (the simulated inner loop at 250 Hz to leave CPU to the
-    rest of the suite): a solve made late at step 3 sends
+    rest of the suite; 5 periods before a measurement counts as stale, against a busy machine's pauses): a solve made late at step 3 sends
     the shift action and the flight goes on; the NMPC brings the vehicle towards the reference (the
     timing itself is measured by benchmarks/hardware_sil.py, not asserted here)."""
     res, link = _fly(flight_setup, scale=1.0, nmpc=True, sim={"noise_std": (0.001, 0.01, 0.0035), "seed": 1},
@@ -200,3 +201,6 @@ def test_bad_flight_options_are_exit_2(capsys):
     assert "geofence" in capsys.readouterr().err
     assert main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--sim-fault", "meteor@3", "--quiet"]) == 2
     assert main(["fly", "experiment-u-nmpc", "--uri", "radio://0/80/2M", "--clock-scale", "3", "--quiet"]) == 2
+    capsys.readouterr()
+    assert main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--sim-link", "cflib", "--loss", "0.1", "--quiet"]) == 2
+    assert "--sim-link direct" in capsys.readouterr().err

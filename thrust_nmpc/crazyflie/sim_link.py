@@ -7,6 +7,9 @@
   later (jitter only delays: a radio does not deliver early), or is lost with probability ``loss``;
   packets of one block keep their order (a later packet is never delivered before an earlier one);
 * ``connect`` fails with a :class:`~.link.LinkError` for a URI that is not ``sim://...``;
+* a simulated vehicle that falls more than ``max_sim_lag_s`` behind the clock (a machine too busy to
+  simulate it in real time) makes the link report itself lost, saying so: the supervisor lands, and
+  no timing number of such a run is taken for real;
 * the faults ``link-lost`` (nothing passes either way, the link reports it lost after
   ``loss_timeout_s`` without a packet, as cflib's radio driver does after its retries) and
   ``stale-log`` (the log stops, the link stays up) act here; the others in the vehicle.
@@ -33,14 +36,17 @@ __all__ = ["LinkQuality", "SimulatedLink"]
 
 @dataclass(frozen=True)
 class LinkQuality:
-    """Latency [s], downlink jitter [s], loss probability per packet, and how long the link goes
-    without a packet before it is declared lost [s]."""
+    """Latency [s], downlink jitter [s], loss probability per packet, how long the link goes without
+    a packet before it is declared lost [s], and how far the simulated vehicle may fall behind the
+    clock before the link declares itself lost (a simulation that cannot keep real time would make
+    every timing number meaningless) [s]."""
 
     latency_s: float = 0.004
     jitter_s: float = 0.002
     loss: float = 0.0
     loss_timeout_s: float = 0.5
     seed: int = 0
+    max_sim_lag_s: float = 0.25
 
     def __post_init__(self):
         checks.number("latency_s", self.latency_s, low=0.0, high=1.0)
@@ -48,6 +54,7 @@ class LinkQuality:
         checks.number("loss", self.loss, low=0.0, high=1.0, high_open=True)
         checks.number("loss_timeout_s", self.loss_timeout_s, low=0.0, low_open=True)
         checks.seed("seed", self.seed)
+        checks.number("max_sim_lag_s", self.max_sim_lag_s, low=0.0, low_open=True)
 
 
 class SimulatedLink(CrazyflieLink):
@@ -139,6 +146,9 @@ class SimulatedLink(CrazyflieLink):
 
     def _deliver_loop(self) -> None:
         while not self._stop.is_set():
+            if self._check_timeout():
+                self.clock.sleep(0.05, self._stop)
+                continue
             with self._cv:
                 while not self._down and not self._stop.is_set():
                     if self._check_timeout():
@@ -160,6 +170,12 @@ class SimulatedLink(CrazyflieLink):
                 cb(name, payload, fw, self._last_rx)
 
     def _check_timeout(self) -> bool:
+        lag = self.clock.now() - self.vehicle.t
+        if self.vehicle._thread is not None and lag > self.quality.max_sim_lag_s:
+            self.mark_lost(f"the simulated vehicle fell {lag:.2f} s behind the clock: this machine is too busy to "
+                           f"simulate it at {self.vehicle.p.inner_rate_hz:g} Hz on a clock of scale {self.clock.scale:g} "
+                           "(lower --inner-rate or --clock-scale, or free the CPU)")
+            return True
         if self.vehicle.error is not None:
             self.mark_lost(f"the simulated vehicle stopped: {self.vehicle.error!r}")
             return True
