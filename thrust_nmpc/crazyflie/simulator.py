@@ -24,7 +24,8 @@ loop's scale (checked against rotorpy's ``step`` in the tests).
 * the high-level commander (``crtp_commander_high_level.c``, ``planner.c``): take-off, go-to and land
   follow a 7th-order polynomial in time from the current position (zero velocity, acceleration and
   jerk at both ends) tracked by rotorpy's SE(3) position controller (standing in for the firmware's
-  position PID); stop disables it (no set-point: motors off);
+  position PID) at 100 Hz, the firmware's ``POSITION_RATE``, under the 500 Hz attitude loop; stop
+  disables it (no set-point: motors off);
 * the supervisor's watchdog (``supervisor.c``: ``COMMANDER_WDT_TIMEOUT_STABILIZE`` 500 ms,
   ``COMMANDER_WDT_TIMEOUT_SHUTDOWN`` 2000 ms; ``supervisorOverrideSetpoint``): a set-point older than
   0.5 s → level out (roll = pitch = 0, yaw rate 0, thrust kept); older than 2 s → motors off and
@@ -69,6 +70,7 @@ __all__ = ["SimFault", "SimParams", "SimulatedCrazyflie", "FAULT_KINDS", "smooth
 FAULT_KINDS = ("stale-log", "link-lost", "low-battery", "push", "tilt", "solve-overrun")
 PRIORITY_DISABLE, PRIORITY_HL, PRIORITY_CRTP = 0, 1, 2
 WDT_STABILIZE_S, WDT_SHUTDOWN_S = 0.5, 2.0
+POSITION_PERIOD_S = 0.01          # the firmware's position loop: POSITION_RATE = RATE_100_HZ (stabilizer_types.h)
 
 
 @dataclass(frozen=True)
@@ -189,6 +191,7 @@ class SimulatedCrazyflie:
         self.last_setpoint_t = -math.inf
         self.plan: _Plan | None = None
         self.hl_thrust_cmd = 0
+        self._hl_control, self._hl_next = None, -math.inf
         self.flight_t0: float | None = None       # first command: faults are timed from here
         self.vbat_drain = 0.0
         self.estimator_reset_t = -math.inf
@@ -295,6 +298,7 @@ class SimulatedCrazyflie:
             if kind == "takeoff" and self.mode == "stopped":
                 self.mode = "idle"
             self.plan = _Plan(self.t, p0, p1, duration, self.attitude()[2] if yaw is None else yaw)
+            self._hl_control = None
             self.plan.landing = kind == "land"
             self.priority = PRIORITY_HL
             self.mode = "hl"
@@ -341,11 +345,13 @@ class SimulatedCrazyflie:
             if getattr(self.plan, "landing", False) and t - self.plan.t0 >= self.plan.T and self.rp["x"][2] <= \
                     self.p.pad[2] + 0.02:
                 return None                       # landed: idle on the pad until stopped
-            out = self.position_controller.update(t, self.rp, flat)
-            control = {"cmd_thrust": out["cmd_thrust"], "cmd_q": out["cmd_q"]}
-            # the firmware's stabilizer.thrust: the command that makes this thrust with the true map
-            self.hl_thrust_cmd = self.p.thrust_map.command(out["cmd_thrust"] / self.mass / self.p.thrust_gain)
-            return self.vehicle.get_cmd_motor_speeds(self.rp, control)
+            if self._hl_control is None or t + 1e-9 >= self._hl_next:    # the position loop at 100 Hz
+                out = self.position_controller.update(t, self.rp, flat)
+                self._hl_control = {"cmd_thrust": out["cmd_thrust"], "cmd_q": out["cmd_q"]}
+                self._hl_next = t + POSITION_PERIOD_S
+                # the firmware's stabilizer.thrust: the command that makes this thrust with the true map
+                self.hl_thrust_cmd = self.p.thrust_map.command(out["cmd_thrust"] / self.mass / self.p.thrust_gain)
+            return self.vehicle.get_cmd_motor_speeds(self.rp, self._hl_control)
         return None
 
     def _step(self) -> None:
