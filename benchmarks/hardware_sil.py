@@ -43,7 +43,7 @@ from thrust_nmpc.crazyflie.config import load_crazyflie_config  # noqa: E402
 from thrust_nmpc.crazyflie.sim_link import LinkQuality, SimulatedLink  # noqa: E402
 from thrust_nmpc.crazyflie.simulator import SimParams  # noqa: E402
 from thrust_nmpc.io.scenarios import load_scenario, scenario_path  # noqa: E402
-from thrust_nmpc.realtime.clock import Clock, WallClock  # noqa: E402
+from thrust_nmpc.realtime.clock import Clock, SimulationClock, WallClock  # noqa: E402
 from thrust_nmpc.simulation.closed_loop import run_closed_loop  # noqa: E402
 from thrust_nmpc.simulation.metrics import convergence_time as _convergence, residual_amplitude as _residual  # noqa: E402
 from thrust_nmpc.simulation.plant import plant_of_kind  # noqa: E402
@@ -60,7 +60,8 @@ def lock_step(sc, noise: bool):
     return run_closed_loop(sc.replace(plant=plant).with_settings(mode="persistent"))
 
 
-def sil(sc, cfg, solver: str, noise: bool, inner_rate_hz: float = 500.0, clock_scale: float = 1.0):
+def sil(sc, cfg, solver: str, noise: bool, inner_rate_hz: float = 500.0, clock_scale: float = 1.0,
+        sim_clock: str = "wall"):
     sc = sc.with_settings(solver=solver, mode="persistent", on_failure="shift")
     ctrl = FlightController(sc.design, sc.settings, state_constraints=sc.state_constraints)
     ctrl.make_step(sc.x0, sc.psi)
@@ -68,7 +69,9 @@ def sil(sc, cfg, solver: str, noise: bool, inner_rate_hz: float = 500.0, clock_s
     plant = sc.plant
     params = SimParams(noise_std=tuple(plant.noise_std) if noise else (0.0, 0.0, 0.0), seed=plant.seed,
                        thrust_map=cfg.thrust_map, inner_rate_hz=inner_rate_hz)
-    link = SimulatedLink(WallClock() if clock_scale == 1 else Clock(clock_scale), params, LinkQuality(seed=plant.seed))
+    clock = SimulationClock(clock_scale) if sim_clock == "simulation" else (
+        WallClock() if clock_scale == 1 else Clock(clock_scale))
+    link = SimulatedLink(clock, params, LinkQuality(seed=plant.seed))
     options = FlightOptions(handover_radius=0.005, handover_speed=0.02, handover_timeout_s=8.0,
                             max_consecutive_misses=10_000)    # measure every step: misses are counted, not landed on
     res = fly(sc, link, cfg, options, controller=ctrl)
@@ -99,6 +102,9 @@ def main(argv=None) -> int:
     ap.add_argument("--clock-scale", type=float, default=1.0,
                     help="simulated seconds per wall second (default 1: the wall clock; < 1 gives a busy machine time "
                          "to simulate: the convergence is then comparable, the timing numbers are not real)")
+    ap.add_argument("--sim-clock", choices=["wall", "simulation"], default="wall",
+                    help="simulation: the simulated vehicle's own time, at most --clock-scale times real time and "
+                         "slower on a busy machine (the closed loop is then comparable, no timing number is real)")
     args = ap.parse_args(argv)
     solvers = args.solvers or (["cyipopt"] if args.quick else list(SOLVERS))
     load0 = os.getloadavg()
@@ -110,7 +116,8 @@ def main(argv=None) -> int:
         print(f"[{name}] lock-step rotorpy (clean, noisy) ...", flush=True)
         ls_clean, ls_noisy = lock_step(sc, False), lock_step(sc, True)
         print(f"[{name}] SIL clean ({sc.settings.solver}) ...", flush=True)
-        r, lag = sil(sc, cfg, sc.settings.solver, noise=False, inner_rate_hz=args.inner_rate, clock_scale=args.clock_scale)
+        r, lag = sil(sc, cfg, sc.settings.solver, noise=False, inner_rate_hz=args.inner_rate, clock_scale=args.clock_scale,
+                     sim_clock=args.sim_clock)
         c_ls, c_sil = convergence_time(ls_clean), convergence_time(r)
         conv_rows.append((name, sc.settings.solver, c_ls, c_sil, c_sil - c_ls, r.outcome, r.stats.get("deadline_misses")))
         competitor = None
@@ -119,7 +126,8 @@ def main(argv=None) -> int:
         try:
             for solver in solvers:
                 print(f"[{name}] SIL with the files' noise, {solver} ...", flush=True)
-                r, lag = sil(sc, cfg, solver, noise=True, inner_rate_hz=args.inner_rate, clock_scale=args.clock_scale)
+                r, lag = sil(sc, cfg, solver, noise=True, inner_rate_hz=args.inner_rate, clock_scale=args.clock_scale,
+                     sim_clock=args.sim_clock)
                 timing_rows.append((name, solver, r.stats, convergence_time(r), residual_amplitude(r, 0.1),
                                     convergence_time(ls_noisy), residual_amplitude(ls_noisy, 0.1), r.outcome, lag))
         finally:
@@ -137,7 +145,8 @@ def main(argv=None) -> int:
     lines = ["# Software in the loop: the flight files on the simulated Crazyflie, on the wall clock", "",
              f"Produced by `.venv/bin/python benchmarks/hardware_sil.py{' --quick' if args.quick else ''}"
              f"{'' if args.inner_rate == 500 else f' --inner-rate {args.inner_rate:g}'}"
-             f"{'' if args.clock_scale == 1 else f' --clock-scale {args.clock_scale:g}'} --out {args.out}` at {started}; "
+             f"{'' if args.clock_scale == 1 else f' --clock-scale {args.clock_scale:g}'}"
+             f"{'' if args.sim_clock == 'wall' else ' --sim-clock simulation'} --out {args.out}` at {started}; "
              f"{label}.  Method: the docstring of `benchmarks/hardware_sil.py`; the "
              "flight: `thrust_nmpc/station/flight.py`, the simulated vehicle: `thrust_nmpc/crazyflie/simulator.py`.",
              "", "## Convergence: SIL against the lock-step rotorpy run (noise off)", "",

@@ -20,13 +20,13 @@ from thrust_nmpc.crazyflie.config import load_crazyflie_config
 from thrust_nmpc.crazyflie.sim_link import LinkQuality, SimulatedLink
 from thrust_nmpc.crazyflie.simulator import SimFault, SimParams
 from thrust_nmpc.io.scenarios import load_scenario
-from thrust_nmpc.realtime.clock import Clock
+from thrust_nmpc.realtime.clock import Clock, SimulationClock
 from thrust_nmpc.station.flight import FlightController, FlightOptions, fly
 from thrust_nmpc.station.supervisor import SafetyLimits
 
 FAST = dict(reference=(0.0, 0.0, 0.35), steps=10, takeoff_s=0.8, goto_s=0.8, land_s=0.8, handover_radius=0.05,
             handover_speed=0.1)
-FAST_CLI = ["--clock-scale", "2", "--inner-rate", "100", "--steps", "6", "--takeoff-s", "0.8", "--goto-s", "0.8",
+FAST_CLI = ["--clock-scale", "4", "--sim-clock", "simulation", "--inner-rate", "100", "--steps", "6", "--takeoff-s", "0.8", "--goto-s", "0.8",
             "--land-s", "0.8", "--handover-radius", "0.05", "--reference", "0", "0", "0.35", "--solver", "casadi_sqp",
             "--quiet"]
 NMPC_AT = 2.2          # seconds after the take-off command: the NMPC flies (hand-over at about 2.0 s)
@@ -44,11 +44,11 @@ def flight_setup():
     return sc, ctrl, load_crazyflie_config("experiment-u-nmpc"), local
 
 
-def _fly(flight_setup, faults=(), scale=2.0, limits=None, quality=None, sim=None, nmpc=False, **options):
+def _fly(flight_setup, faults=(), wall=False, limits=None, quality=None, sim=None, nmpc=False, **options):
     sc, ctrl, cfg, local = flight_setup
     ctrl = ctrl if nmpc else local
-    clock = Clock(scale)
-    params = SimParams(inner_rate_hz=100 if scale != 1 else 250, estimator_settle_s=0.2, thrust_map=cfg.thrust_map,
+    clock = Clock(1.0) if wall else SimulationClock(max_speed=4.0)
+    params = SimParams(inner_rate_hz=100 if not wall else 250, estimator_settle_s=0.2, thrust_map=cfg.thrust_map,
                        faults=tuple(faults), **(sim or {}))
     link = SimulatedLink(clock, params, quality or LinkQuality(max_sim_lag_s=1.0))
     o = FlightOptions(**{**FAST, **options, "limits": limits or SafetyLimits(stale_periods=5)})
@@ -114,7 +114,7 @@ def test_whole_flight_through_cflib_over_the_emulated_firmware(flight_setup):
     from thrust_nmpc.crazyflie.emulator import EmulatedFirmware, register
     from thrust_nmpc.crazyflie.simulator import SimulatedCrazyflie
     sc, _, cfg, ctrl = flight_setup
-    clock = Clock(2.0)
+    clock = SimulationClock(max_speed=4.0)
     vehicle = SimulatedCrazyflie(clock, SimParams(inner_rate_hz=100, estimator_settle_s=0.2, thrust_map=cfg.thrust_map))
     fw = EmulatedFirmware(vehicle, clock)
     vehicle.start()
@@ -145,7 +145,7 @@ def test_one_flight_on_the_wall_clock_with_a_solve_overrun(flight_setup):
     rest of the suite; 5 periods before a measurement counts as stale, against a busy machine's pauses): a solve made late at step 3 sends
     the shift action and the flight goes on; the NMPC brings the vehicle towards the reference (the
     timing itself is measured by benchmarks/hardware_sil.py, not asserted here)."""
-    res, link = _fly(flight_setup, scale=1.0, nmpc=True, sim={"noise_std": (0.001, 0.01, 0.0035), "seed": 1},
+    res, link = _fly(flight_setup, wall=True, nmpc=True, sim={"noise_std": (0.001, 0.01, 0.0035), "seed": 1},
                      reference=(0.0, 0.0, 0.5), steps=15, takeoff_s=1.2, goto_s=1.0, land_s=1.2, overrun_steps=(3,),
                      max_consecutive_misses=10)
     assert res.exit_code == 0 and _landed(res), res.outcome
@@ -170,8 +170,8 @@ def test_ctrl_c_lands_and_exits_130(tmp_path, capsys, monkeypatch, flight_setup)
         threading.Timer(0.3, _thread.interrupt_main).start()
         return nmpc(self, ctrl)
     monkeypatch.setattr(flight._Flight, "nmpc", interrupted_nmpc)
-    rc = main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--out", str(out), *FAST_CLI[:4], "--steps", "200",
-               *FAST_CLI[6:]])
+    rc = main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--out", str(out), *FAST_CLI[:6], "--steps", "200",
+               *FAST_CLI[8:]])
     assert rc == 130
     report = json.loads((out / "experiment-u-nmpc-flight.json").read_text())
     assert report["exit_code"] == 130 and "Ctrl-C" in report["outcome"]
@@ -200,7 +200,7 @@ def test_bad_flight_options_are_exit_2(capsys):
     assert main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--reference", "0", "0", "5", "--quiet"]) == 2
     assert "geofence" in capsys.readouterr().err
     assert main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--sim-fault", "meteor@3", "--quiet"]) == 2
-    assert main(["fly", "experiment-u-nmpc", "--uri", "radio://0/80/2M", "--clock-scale", "3", "--quiet"]) == 2
+    assert main(["fly", "experiment-u-nmpc", "--uri", "radio://0/80/2M", "--sim-clock", "simulation", "--quiet"]) == 2
     capsys.readouterr()
     assert main(["fly", "experiment-u-nmpc", "--sim", "rotorpy", "--sim-link", "cflib", "--loss", "0.1", "--quiet"]) == 2
     assert "--sim-link direct" in capsys.readouterr().err

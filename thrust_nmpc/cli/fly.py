@@ -98,6 +98,10 @@ def add_parser(sub) -> None:
                      default=0.0, help="packet loss probability (default 0)")
     sim.add_argument("--clock-scale", type=checks.cli_type(checks.number, "--clock-scale", low=0.0, low_open=True),
                      default=1.0, help="simulated seconds per wall second (default 1: real time)")
+    sim.add_argument("--sim-clock", choices=["wall", "simulation"], default="wall",
+                     help="wall: the wall clock (scaled by --clock-scale); simulation: the simulated vehicle's own "
+                          "time, as fast as this machine can simulate, at most --clock-scale times real time (a busy "
+                          "machine slows the flight down instead of making the simulation fall behind; tests)")
     sim.add_argument("--inner-rate", type=checks.cli_type(checks.number, "--inner-rate", low=50.0), default=500.0,
                      help="the simulated inner loop's rate [Hz] (default 500, the Crazyflie's)")
     sim.add_argument("--sim-thrust-gain", type=checks.cli_type(checks.number, "--sim-thrust-gain", low=0.0,
@@ -197,14 +201,14 @@ def _cflib_to_simulator(clock, params, args):
 
 def run(args) -> int:
     from ..crazyflie.config import load_crazyflie_config
-    from ..realtime.clock import Clock
+    from ..realtime.clock import Clock, SimulationClock
     from ..station.flight import FlightController, FlightOptions, check_plan, fly
     from ..station.supervisor import SafetyLimits
     setup_logging(verbose=not args.quiet)
     path, sc = _scenario(args)
     cfg = load_crazyflie_config(path)
-    if args.clock_scale != 1.0 and not args.sim:
-        raise ParameterError("--clock-scale applies to --sim only (a real vehicle flies in real time)")
+    if (args.clock_scale != 1.0 or args.sim_clock != "wall") and not args.sim:
+        raise ParameterError("--clock-scale and --sim-clock apply to --sim only (a real vehicle flies in real time)")
     limits = SafetyLimits(fence_min=tuple(args.fence[:3]), fence_max=tuple(args.fence[3:]), tilt_max_deg=args.tilt_max,
                           speed_max=args.speed_max, stale_periods=args.stale_periods)
     dt = sc.design.spec.vehicle.dt
@@ -214,7 +218,7 @@ def run(args) -> int:
                             goto_s=args.goto_s, land_s=args.land_s, handover_radius=args.handover_radius,
                             overrun_steps=overrun)
     check_plan(sc, options)
-    clock = Clock(args.clock_scale)
+    clock = SimulationClock(args.clock_scale) if args.sim_clock == "simulation" else Clock(args.clock_scale)
     link = _link(args, sc, cfg, clock)
     out = OutputDir(args.out, "fly " + args.scenario, expect=[f"{path.stem}.csv", f"{path.stem}-samples.csv",
                                                               f"{path.stem}-flight.json"])

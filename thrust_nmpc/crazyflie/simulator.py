@@ -221,6 +221,8 @@ class SimulatedCrazyflie:
             self._thread.join(timeout=5)
 
     def _run(self) -> None:
+        if self.clock.driven:
+            return self._run_driving()
         try:
             while not self._stop.is_set():
                 now = self.clock.now()
@@ -230,6 +232,21 @@ class SimulatedCrazyflie:
                     continue
                 self._step()
         except BaseException as exc:              # the station sees a dead vehicle as a lost link
+            self.error = exc
+            log.error("simulated Crazyflie stopped: %r", exc)
+
+    def _run_driving(self) -> None:
+        """The clock is the simulation's (``SimulationClock``): step, advance it, and keep within its
+        ``max_speed`` times real time (yielding to the station's threads at every step)."""
+        import time
+        wall0, t0 = time.monotonic(), self.t
+        try:
+            while not self._stop.is_set():
+                self._step()
+                self.clock.advance(self.t)
+                ahead = (self.t - t0) / self.clock.max_speed - (time.monotonic() - wall0)
+                time.sleep(ahead if ahead > 0 else 0)
+        except BaseException as exc:
             self.error = exc
             log.error("simulated Crazyflie stopped: %r", exc)
 
@@ -357,6 +374,12 @@ class SimulatedCrazyflie:
     def _step(self) -> None:
         self._apply_due()
         cmd = self._motor_command()
+        if cmd is None and self._at_rest():       # motors off on the ground: nothing moves (saves the CPU)
+            self.t += self.h
+            if self.t + 1e-9 >= self._next_log_t:
+                self._log()
+                self._next_log_t += self.p.log_period_ms / 1000.0
+            return
         w_cmd = np.zeros(self.params["num_rotors"]) if cmd is None else \
             np.clip(cmd, self.params["rotor_speed_min"], self.params["rotor_speed_max"])
         s = self.vehicle._pack_state(self.rp)
@@ -383,6 +406,11 @@ class SimulatedCrazyflie:
         if self.t + 1e-9 >= self._next_log_t:
             self._log()
             self._next_log_t += self.p.log_period_ms / 1000.0
+
+    def _at_rest(self) -> bool:
+        rp = self.rp
+        return (self.vehicle._on_ground(rp) and not np.any(rp["rotor_speeds"]) and not np.any(rp["v"])
+                and not np.any(rp["w"]))
 
     def _elapsed(self) -> float:
         return -1.0 if self.flight_t0 is None else self.t - self.flight_t0

@@ -40,7 +40,6 @@ import math
 import queue
 import sys
 import threading
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,9 +113,10 @@ class LoopStats:
 
 
 class _Worker:
-    """One thread that runs ``compute`` calls one at a time."""
+    """One thread that runs ``compute`` calls one at a time (``t_end``: the clock's time at the end)."""
 
-    def __init__(self):
+    def __init__(self, clock):
+        self.clock = clock
         self.jobs: queue.Queue = queue.Queue()
         self.busy = threading.Event()
         self.thread = threading.Thread(target=self._run, name="realtime-compute", daemon=True)
@@ -132,7 +132,7 @@ class _Worker:
                 box["value"] = fn()
             except BaseException as exc:          # handed to the loop's thread
                 box["error"] = exc
-            box["t_end"] = time.perf_counter()
+            box["t_end"] = self.clock.now()
             self.busy.clear()
             done.set()
 
@@ -169,7 +169,7 @@ class RealTimeLoop:
         returns the statistics and why it stopped (None: all steps done).  Ctrl-C propagates (the
         caller lands the vehicle); the worker thread is left to finish its call."""
         stats = self.stats = LoopStats(self.period)
-        worker = _Worker()
+        worker = _Worker(self.clock)
         pending = None                  # (k, box, done) of a compute that missed its deadline
         prev_switch = sys.getswitchinterval()
         if self.switch_interval_s:      # the loop's thread gets the GIL back quickly from the worker
@@ -201,16 +201,12 @@ class RealTimeLoop:
                     cmd = self._fallback(fallback, k, "the previous solve is still running")
                     timing.miss, timing.why = True, "busy"
                 else:
-                    c0 = time.perf_counter()
+                    c0 = self.clock.now()
                     box, done = worker.submit(lambda m=m, k=k: compute(k, m))
                     deadline = (t_k + dt - self.send_margin_s) if self.send_at == "next" else (t_k + self.budget_s)
-                    while not done.is_set():
-                        remaining = (deadline - self.clock.now()) / self.clock.scale
-                        if remaining <= 0 or self.stop.is_set():
-                            break
-                        done.wait(min(remaining, 0.05))
+                    self.clock.sleep_until(deadline, done)
                     if done.is_set():
-                        timing.compute_s = (box["t_end"] - c0) * self.clock.scale
+                        timing.compute_s = box["t_end"] - c0
                         if "error" in box:
                             raise box["error"]
                         cmd = box["value"]
@@ -240,7 +236,7 @@ class RealTimeLoop:
         finally:
             sys.setswitchinterval(prev_switch)
             worker.close()
-        if pending is not None and pending[2].wait(timeout=2 * dt):
+        if pending is not None and (pending[2].is_set() or self.clock.sleep_until(self.clock.now() + 2 * dt, pending[2])):
             self._finish_late(pending, late)
         return stats, reason
 

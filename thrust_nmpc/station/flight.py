@@ -362,7 +362,7 @@ class _Flight:
         def compute(k, m):
             x, psi = m
             if k in overrun:
-                time.sleep(1.2 * self.dt / self.clock.scale)
+                self.clock.sleep(1.2 * self.dt)
             u = ctrl.make_step(x, psi)
             infos[k] = ctrl.last
             return u
