@@ -102,3 +102,49 @@ def make_backend(problem: NMPCProblem, solver: str, options: dict, mode: str) ->
     if not isinstance(options, dict):
         raise ParameterError(f"solver_options={options!r} must be a mapping of option names to values")
     return _factory(mode, solver)(problem, solver, dict(options))
+
+
+def check_solver(solver: str, mode: str) -> None:
+    """Refuse a solver name before anything is built: :class:`ParameterError` for a name that no
+    registered backend of ``mode`` and no ``SolverFactory`` plugin (nor an NL-solver executable on
+    PATH) knows; :class:`SolveError` with the install hint for a known but unavailable one.
+
+    Placeholder, replaced by the registry entries (each backend then says which names it takes and
+    how to install them); only the signature and the two error kinds are the contract."""
+    import shutil
+
+    if mode not in MODES:
+        raise ParameterError(f"mode={mode!r} is not one of {MODES}")
+    if not isinstance(solver, str) or not solver.strip():
+        raise ParameterError(f"solver={solver!r} must be a solver name (e.g. 'cyipopt')")
+    from .solverfactory import HINTS, PLUGINS
+    entry = _BACKENDS.get((mode, solver))
+    if isinstance(entry, str):                     # a backend of its own: its module must import
+        _factory(mode, solver)
+        return
+    if entry is not None:
+        return
+    plugin = PLUGINS.get(solver)
+    if plugin is not None:
+        try:
+            importlib.import_module(plugin)
+        except ImportError:
+            raise SolveError(f"solver {solver!r} ({mode} mode) is not available: " + HINTS.get(solver, "")) from None
+    from pyomo.opt.base.solvers import SolverFactory
+    if solver not in SolverFactory._cls and shutil.which(solver) is None:
+        own = sorted({s for m, s in _BACKENDS if m == mode and s != "*"})
+        other = [m for m, s in _BACKENDS if s == solver and m != mode]
+        if other:
+            raise ParameterError(f"solver={solver!r} runs in {other[0]} mode only (--mode {other[0]}, "
+                                 f"mode = \"{other[0]}\" in [settings]), not in {mode} mode")
+        raise ParameterError(f"solver={solver!r} is unknown: neither a backend of {mode} mode ({', '.join(own) or 'none'}) "
+                             "nor a name of Pyomo's SolverFactory (e.g. cyipopt, ipopt) nor an NL-solver executable on PATH")
+    if solver in SolverFactory._cls:
+        opt = SolverFactory(solver)
+        try:
+            ok = bool(opt.available(exception_flag=False))
+        except Exception:
+            ok = False
+        if not ok:
+            hint = HINTS.get(solver, "install it so that pyomo.environ.SolverFactory(name).available() is True.")
+            raise SolveError(f"solver {solver!r} is not available: {hint}")
