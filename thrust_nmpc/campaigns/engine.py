@@ -43,6 +43,7 @@ from typing import Callable
 
 import pandas as pd
 
+from ..checks import integer
 from ..errors import ParameterError, RunInterrupted
 from .store import CampaignStore
 
@@ -177,38 +178,154 @@ def execute(fn: Callable, args: tuple, kwargs: dict) -> dict:
                 "worker": worker}
 
 
+#: seconds to reach a scheduler given by address and to hear it answer Dask's handshake
+PROBE_TIMEOUT_S = 5.0
+
+
+def check_scheduler_address(scheduler: str) -> tuple[str, str, int]:
+    """(protocol, host, port) of a scheduler address (``tcp://host:8786``, ``host:8786``), or a
+    :class:`ParameterError` naming what is wrong with it."""
+    from ..checks import text
+    scheduler = text("scheduler", scheduler)
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        protocol, loc = parse_address(scheduler.strip())
+        if protocol == "inproc":           # a scheduler in this process (LocalCluster(processes=False))
+            return protocol, loc, 0
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError) as exc:
+        raise ParameterError(f"scheduler={scheduler!r} is not a scheduler address ({exc}); "
+                             "expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786") from None
+    if protocol not in ("tcp", "tls"):
+        raise ParameterError(f"scheduler={scheduler!r}: protocol {protocol!r} is not supported here; "
+                             "expected tcp://HOST:PORT (or tls://HOST:PORT)")
+    if not host or not (0 < int(port) < 65536):
+        raise ParameterError(f"scheduler={scheduler!r}: expected tcp://HOST:PORT with a port in 1..65535")
+    return protocol, host, int(port)
+
+
+def probe_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Fail fast, with a :class:`ParameterError` saying why, unless a Dask scheduler answers at
+    ``scheduler`` within ``timeout`` seconds: a malformed address, a host that does not resolve,
+    a closed port (refused at once), or a server that does not answer Dask's handshake (which
+    ``distributed.Client`` would wait on past its own connect timeout)."""
+    import asyncio
+    import socket as _socket
+    protocol, host, port = check_scheduler_address(scheduler)
+    if protocol == "inproc":
+        return
+    try:
+        with _socket.create_connection((host, port), timeout=timeout):
+            pass
+    except _socket.gaierror as exc:
+        raise ParameterError(f"scheduler={scheduler!r}: host {host!r} does not resolve ({exc.strerror})") from None
+    except ConnectionRefusedError:
+        raise ParameterError(f"scheduler={scheduler!r}: connection refused (nothing listens on {host}:{port}; "
+                             "start one with `dask scheduler`)") from None
+    except (TimeoutError, _socket.timeout):
+        raise ParameterError(f"scheduler={scheduler!r}: no answer from {host}:{port} within {timeout:g} s") from None
+    except OSError as exc:
+        raise ParameterError(f"scheduler={scheduler!r}: cannot connect ({exc.strerror or exc})") from None
+    if protocol != "tcp":                  # TLS needs the user's security settings: Client checks it
+        return
+
+    async def identity():
+        from distributed.comm import connect as comm_connect
+        comm = await comm_connect(scheduler.strip(), timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        info = asyncio.run(asyncio.wait_for(identity(), timeout + 1.0))
+    except (asyncio.TimeoutError, TimeoutError):
+        info = None
+    except Exception as exc:               # the peer closed the stream or sent what is not Dask's
+        raise ParameterError(f"scheduler={scheduler!r}: {host}:{port} is not a Dask scheduler (it does not "
+                             f"speak Dask's protocol: {type(exc).__name__})") from None
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        what = "did not answer Dask's handshake" if info is None else f"answered as {info.get('type', '?')!r}"
+        raise ParameterError(f"scheduler={scheduler!r}: {host}:{port} is not a Dask scheduler ({what} "
+                             f"within {timeout:g} s)")
+
+
+@contextmanager
+def _sigint_deferred():
+    """A Ctrl-C in the block (main thread) is recorded and raised when the block ends, not
+    half-way through it: a cluster is never left half started or half closed (distributed would
+    then close it again at exit and fail there with an AssertionError)."""
+    import signal
+    import threading
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None)):
+        yield
+        return
+    caught = []
+    prev = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, prev)
+    if caught:
+        raise KeyboardInterrupt("Ctrl-C")
+
+
+def _close(*closeable) -> None:
+    with _sigint_deferred():
+        for obj in closeable:
+            if obj is not None:
+                obj.close()
+
+
 @contextmanager
 def connect(scheduler: str | None = None, workers: int | None = None, client=None):
-    """A ``distributed.Client``: ``client`` itself, one connected to ``scheduler``, or one on a new
-    ``LocalCluster`` with ``workers`` single-threaded worker processes (default: one per core);
-    what this function started is closed on exit."""
+    """A ``distributed.Client``: ``client`` itself, one connected to ``scheduler`` (checked first
+    by :func:`probe_scheduler`: an address where no scheduler answers fails fast), or one on a
+    new ``LocalCluster`` with ``workers`` single-threaded worker processes (default: one per
+    core); what this function started is closed on exit, Ctrl-C or not."""
     if client is not None:
         yield client
         return
+    if scheduler is not None:
+        probe_scheduler(scheduler)
     from distributed import Client, LocalCluster
     if scheduler is not None:
         if workers is not None:
             log.warning("workers=%s is ignored with scheduler=%s: the cluster has its own workers", workers, scheduler)
         try:
-            c = Client(scheduler, timeout="20s")
+            c = Client(scheduler.strip(), timeout="20s")
         except (OSError, TimeoutError) as exc:
             raise ParameterError(f"scheduler={scheduler!r}: cannot connect ({exc})") from None
         try:
             yield c
         finally:
-            c.close()
+            _close(c)
         return
-    n = workers if workers is not None else (os.cpu_count() or 1)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ParameterError(f"workers={workers!r} must be an integer >= 1")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
-    c = Client(cluster)
+    n = check_workers(integer("workers", workers if workers is not None else (os.cpu_count() or 1), low=1))
+    cluster = c = None
     try:
+        with _sigint_deferred():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=logging.CRITICAL, preload=[WORKER_PRELOAD])
+            c = Client(cluster)
         yield c
     finally:
-        c.close()
-        cluster.close()
+        _close(c, cluster)
+
+
+#: imported by each worker process: it leaves Ctrl-C to the command (module doc there)
+WORKER_PRELOAD = "thrust_nmpc.campaigns.worker_signals"
+#: memory one LocalCluster worker process takes when it has imported the package and a solver
+#: (measured: 150-250 MB resident each); more workers than fit are refused
+WORKER_BYTES = 200 * 2**20
+
+
+def check_workers(n: int) -> int:
+    """``n`` LocalCluster worker processes, refused when they would not fit in memory."""
+    from ..checks import memory_request
+    return memory_request("workers", n, WORKER_BYTES, share=0.9, what="worker processes")
 
 
 def _threads(client) -> int:
@@ -226,8 +343,8 @@ def run_campaign(campaign: Campaign, out: str | Path, *, scheduler: str | None =
     """Run ``campaign`` into the folder ``out`` (module doc)."""
     if not isinstance(campaign, Campaign):
         raise ParameterError(f"campaign={campaign!r} must be a Campaign")
-    if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
-        raise ParameterError(f"window={window!r} must be an integer >= 1")
+    if window is not None:
+        window = integer("window", window, low=1)
     store = CampaignStore(out, campaign.name, campaign.fingerprint, campaign.spec, len(campaign.tasks), restart)
     done = store.done_keys(retry_errors) & set(campaign.keys)
     todo = [t for t in campaign.tasks if t.key not in done]
