@@ -27,7 +27,7 @@ _EXPORTS = {
     "audit_design": ".certificates.audit", "horizon_certificate": ".certificates.horizon",
     "FlightSpec": ".certificates.flight", "FlightDesign": ".certificates.flight", "certify_flight": ".certificates.flight",
     "InnerLoop": ".model.inner_loop",
-    "load_spec": ".io.designs", "load_vehicle": ".io.designs", "load_scenario": ".io.scenarios",
+    "load_spec": ".io.designs", "load_vehicle": ".io.designs", "load_scenario": ".io.scenario_files",
     "Scenario": ".simulation.scenario", "Plant": ".simulation.plant", "PlantSettings": ".simulation.plant",
     "RunOptions": ".simulation.closed_loop", "ClosedLoopResult": ".simulation.closed_loop",
     "run_closed_loop": ".simulation.closed_loop",

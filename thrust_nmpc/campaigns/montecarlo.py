@@ -20,7 +20,8 @@ import time
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..checks import integer
+from ..checks import seed as check_seed
 from .cache import cached_controller
 from .engine import Campaign, Task
 
@@ -30,7 +31,7 @@ TAU_RANGE, GAIN_RANGE, DELAYS = (0.0, 0.1), (0.9, 1.1), (0, 1)
 
 def draw(x0, seed: int, i: int) -> dict:
     """The draws of sample ``i`` (module doc)."""
-    rng = np.random.default_rng([int(seed), int(i)])
+    rng = np.random.default_rng([check_seed("seed", seed), integer("sample", i, low=0)])
     dx = np.r_[rng.uniform(-POSITION_SPREAD, POSITION_SPREAD, 3), rng.uniform(-VELOCITY_SPREAD, VELOCITY_SPREAD, 3)]
     return {"x0": np.asarray(x0, float) + dx, "psi": float(rng.uniform(-math.pi, math.pi)),
             "attitude_tau": float(rng.uniform(*TAU_RANGE)), "thrust_gain": float(rng.uniform(*GAIN_RANGE)),
@@ -59,9 +60,9 @@ def montecarlo_point(scenario, seed: int, i: int, steps: int) -> dict:
 def montecarlo_campaign(scenario, samples: int, seed: int = 0, steps: int | None = None,
                         name: str = "montecarlo") -> Campaign:
     """``samples`` Monte-Carlo closed loops of ``scenario`` (module doc)."""
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise ParameterError(f"samples={samples!r} must be an integer >= 1")
-    steps = scenario.steps if steps is None else steps
+    samples = integer("samples", samples, low=1)
+    seed = check_seed("seed", seed)                # numpy refuses a negative seed: never an error row per sample
+    steps = scenario.steps if steps is None else integer("steps", steps, low=1)
     tasks = [Task(f"sample{i:07d}", montecarlo_point, (scenario, seed, i, steps)) for i in range(samples)]
     spec = {"scenario": scenario.name, "controller": scenario.controller, "horizon": scenario.horizon, "seed": seed,
             "steps": steps, "x0": scenario.x0.tolist(), "position_spread": POSITION_SPREAD,

@@ -6,18 +6,23 @@ loops of scenario files; ``python -m thrust_nmpc.scenarios`` is the same command
 LOG.csv`` (the inner loop's time constants and gains from a log), ``campaign roa|rays|montecarlo``
 (regions of attraction and Monte-Carlo campaigns on Dask).
 Exit codes: 0 success, 1 a certificate or run failed, 2 bad input, 130 interrupted.
+
+Importing this package loads nothing but :mod:`sys`: the subcommands (and numpy, pandas, Pyomo
+behind them) are imported inside :func:`main`, where a Ctrl-C during those imports is the same
+one-line exit 130 as a Ctrl-C during the work.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 
-from . import campaign, certify, identify, run, tune
-from .common import guarded
+EXIT_INTERRUPTED = 130
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    import argparse
+
+    from . import campaign, certify, identify, run, tune
     p = argparse.ArgumentParser(prog="thrust-nmpc", description="Certify NMPC designs (Propositions 1-4), tune "
                                 "u-NMPC horizon certificates (Section V) and run the scenarios (Sections VI-VII) "
                                 "of Nguyen, Prodan and Lefèvre.")
@@ -30,8 +35,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def interrupted_at_start(prog: str) -> int:
+    """The message and exit code of a Ctrl-C before the command started its work."""
+    print(f"{prog}: interrupted before the command started; nothing was computed", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        from .common import guarded
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:              # Ctrl-C while importing the command's modules
+        return interrupted_at_start("thrust-nmpc")
     return guarded(args.func, args, argv, "thrust-nmpc")
 
 

@@ -17,72 +17,88 @@ import argparse
 import datetime as _dt
 import json
 import logging
-import math
 import sys
 import uuid
 from pathlib import Path
 
-from ..simulation import interrupts
+from ..checks import cli_type, integer, memory_request, number, seed
+from ..checks import text as _text
 from ..errors import ParameterError, RunInterrupted, ThrustNMPCError
+from ..simulation import interrupts
 
 MANIFEST = "thrust_nmpc-manifest.json"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 # ---------------------------------------------------------------- argument types (argparse: exit 2)
+# Every numeric argument goes through thrust_nmpc.checks (cli_type): one rule for what an integer,
+# a finite number or a seed is, the same words in every message.
 def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v} must be >= 1")
-    return v
+    """An integer >= 1."""
+    return cli_type(integer, low=1)(text)
 
 
 def int_at_least(low: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"{v} must be >= {low}")
-        return v
-    return parse
+    """An argparse type: an integer >= ``low``."""
+    return cli_type(integer, low=low)
 
 
 def finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} must be finite")
-    return v
+    """A finite real number."""
+    return cli_type(number)(text)
 
 
 def positive_float(text: str) -> float:
-    v = finite_float(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"{v:g} must be > 0")
-    return v
+    """A finite number > 0."""
+    return cli_type(number, low=0.0, low_open=True)(text)
 
 
 def nonnegative_float(text: str) -> float:
-    v = finite_float(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{v:g} must be >= 0")
-    return v
+    """A finite number >= 0."""
+    return cli_type(number, low=0.0)(text)
 
 
 def float_at_least(low: float):
-    def parse(text: str) -> float:
-        v = finite_float(text)
-        if v < low:
-            raise argparse.ArgumentTypeError(f"{v:g} must be >= {low:g}")
-        return v
+    """An argparse type: a finite number >= ``low``."""
+    return cli_type(number, low=float(low))
+
+
+def float_in(low: float, high: float):
+    """An argparse type: a finite number in [low, high]."""
+    return cli_type(number, low=float(low), high=float(high))
+
+
+def seed_arg(text: str) -> int:
+    """A random seed: an integer in [0, 2**63 - 1]."""
+    return cli_type(seed)(text)
+
+
+def size_arg(bytes_each: float, what: str, low: int = 1):
+    """An argparse type: an integer >= ``low`` counting ``what``, each needing about
+    ``bytes_each`` bytes; a count that would not fit in memory is refused (exit 2, naming the
+    memory it would need) before anything is allocated."""
+    as_int = cli_type(integer, low=low)
+
+    def parse(text: str) -> int:
+        n = as_int(text)
+        try:
+            return memory_request("value", n, bytes_each, what=what)
+        except ParameterError as exc:
+            raise argparse.ArgumentTypeError(str(exc)[len("value: "):]) from None
+
+    parse.__name__ = "integer"
     return parse
+
+
+def text_arg(text: str) -> str:
+    """A non-empty text (a file or folder name: '' is refused, never taken for the default)."""
+    return cli_type(_text)(text)
+
+
+def check_size(option: str, count: int, bytes_each: float, what: str) -> int:
+    """``count`` items of ``bytes_each`` bytes each, refused (ParameterError naming ``option``)
+    when they would not fit in memory: for sizes that are products of several arguments."""
+    return memory_request(option, count, bytes_each, what=what)
 
 
 def solver_options(pairs: list[str]) -> dict:
@@ -105,6 +121,128 @@ def solver_options(pairs: list[str]) -> dict:
     return out
 
 
+# ---------------------------------------------------------------- controller settings of a command
+#: --on-failure's words -> ControllerSettings.on_failure
+POLICY_ALIASES = {"stop": "raise", "raise": "raise", "local": "local", "shift": "shift"}
+MODES = ("rebuild", "persistent")
+
+
+def add_settings_options(p: argparse.ArgumentParser, *, mode: bool = True, on_failure: bool = True,
+                         solver_help: str | None = None) -> None:
+    """The options that override controller settings (ControllerSettings): each defaults to None,
+    "not given", so that what the file's ``[settings]`` say is what runs unless the user says
+    otherwise (:func:`settings_overrides`)."""
+    if mode:
+        p.add_argument("--mode", choices=MODES, default=None,
+                       help="persistent: one model per run, warm-started (real time; the default of "
+                            "ControllerSettings); rebuild: a new Pyomo model every step (the paper's way, to "
+                            "compare with its computing times). Default: the file's [settings]")
+    p.add_argument("--solver", type=text_arg, default=None,
+                   help=solver_help or "a registered backend (casadi_ipopt, casadi_fatrop, casadi_sqp, "
+                                       "casadi_sqp_rti) or any pyomo SolverFactory name (default: the file's "
+                                       "[settings], else cyipopt)")
+    p.add_argument("--solver-option", action="append", default=None, metavar="KEY=VALUE",
+                   help="solver option, repeatable (e.g. --solver-option tol=1e-10), over the file's")
+    if on_failure:
+        p.add_argument("--on-failure", choices=sorted(POLICY_ALIASES), default=None,
+                       help="when a solve fails: stop the run (= raise), apply u_loc inside X_f (local), or the "
+                            "next input of the last plan (shift); default: the file's [settings], else stop")
+
+
+def settings_overrides(args) -> dict:
+    """The controller settings the user gave on the command line (and only those)."""
+    out = {}
+    if getattr(args, "mode", None) is not None:
+        out["mode"] = args.mode
+    if getattr(args, "solver", None) is not None:
+        out["solver"] = args.solver
+    if getattr(args, "solver_option", None):
+        out["solver_options"] = solver_options(args.solver_option)
+    if getattr(args, "on_failure", None) is not None:
+        out["on_failure"] = POLICY_ALIASES[args.on_failure]
+    return out
+
+
+#: the command-line option of each controller-settings field
+OPTION_OF = {"mode": "--mode", "solver": "--solver", "solver_options": "--solver-option",
+             "on_failure": "--on-failure"}
+
+
+def apply_overrides(sc, given: dict, source: str):
+    """(scenario with the user's settings over the file's, notes to print).  ``--solver-option``
+    adds to the file's ``solver_options``; a ``--solver`` other than the file's starts from no
+    options (the file's were written for its own solver: the note says they are dropped)."""
+    notes = []
+    if not given or sc.settings.law == "local":
+        return sc, notes
+    changes = dict(given)
+    file_opts = sc.settings.solver_options
+    if "solver" in given and given["solver"] != sc.settings.solver and file_opts:
+        notes.append(f"note: {source}: its solver_options {file_opts} are for {sc.settings.solver!r}; "
+                     f"not passed to --solver {given['solver']}")
+        file_opts = {}
+    if "solver_options" in given:
+        changes["solver_options"] = {**file_opts, **given["solver_options"]}
+    elif "solver" in given:
+        changes["solver_options"] = file_opts
+    return sc.with_settings(**changes), notes
+
+
+def check_settings(sc, given: dict, source: str) -> None:
+    """The controller settings of a run checked before the first run: the solver name for its
+    mode (:func:`thrust_nmpc.nmpc.registry.check_solver`) and its options
+    (:func:`thrust_nmpc.nmpc.backends.options.validated_options`); the message says where the
+    bad value came from (the command line's option or the file's ``[settings]``)."""
+    if sc.settings.law == "local":
+        return
+    from ..errors import SolveError
+    from ..nmpc.backends.options import validated_options
+    from ..nmpc.registry import check_solver
+    st = sc.settings
+
+    def where(*fields) -> str:
+        opts = [OPTION_OF[f] for f in fields if f in given]
+        return ", ".join(opts) if opts else f"{source} [settings]"
+
+    try:
+        check_solver(st.solver, st.mode)
+    except (ParameterError, SolveError) as exc:
+        raise type(exc)(f"{where('solver', 'mode')}: {exc}") from None
+    try:
+        validated_options(st.solver, st.solver_options)
+    except ParameterError as exc:
+        raise ParameterError(f"{where('solver_options', 'solver')}: {exc}") from None
+
+
+# ---------------------------------------------------------------- JSON that is JSON
+def jsonable(obj):
+    """``obj`` with NaN and ±inf (not JSON) as None, numpy scalars and arrays as Python values."""
+    import math as _math
+
+    import numpy as np
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if _math.isfinite(v) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+def json_text(obj, indent: int = 1) -> str:
+    """Strict JSON of ``obj`` (:func:`jsonable`: a NaN is written null, never ``NaN``)."""
+    return json.dumps(jsonable(obj), indent=indent, allow_nan=False)
+
+
 # ---------------------------------------------------------------- output folders and files
 class OutputDir:
     """An output folder for one run, with its manifest (module doc)."""
@@ -112,6 +250,8 @@ class OutputDir:
     def __init__(self, path: str | Path, command: str, expect: list[str] = ()):
         """``expect``: names of the files the run will write; one that exists as a directory is an
         error now, before any computation (not after it)."""
+        if not isinstance(path, Path) and not str(path).strip():
+            raise ParameterError(f"--out {str(path)!r} must name a folder")
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise ParameterError(f"--out {self.path}: exists and is not a directory")
@@ -169,6 +309,8 @@ def output_file(path: str | Path, option: str = "--out") -> Path:
     """A single output file the user named: its folder is created; an existing directory or a
     place that cannot be written (tried: the file is opened for appending, and removed again when it
     did not exist) is an error naming ``option``."""
+    if not isinstance(path, Path) and not str(path).strip():
+        raise ParameterError(f"{option} {str(path)!r} must name a file")
     p = Path(path)
     if p.is_dir():
         raise ParameterError(f"{option} {p}: is a directory; give a file name")

@@ -2,36 +2,65 @@
 
 from __future__ import annotations
 
-import json
+import argparse
 import math
 import time
 
 import numpy as np
 
-from .common import (EXIT_FAILED, EXIT_OK, OutputDir, finite_float, float_at_least, int_at_least, nonnegative_float,
-                     output_file, positive_float, positive_int, report_stale)
+from .common import (EXIT_FAILED, EXIT_OK, OutputDir, check_size, finite_float, float_at_least, int_at_least,
+                     json_text, nonnegative_float, output_file, positive_float, positive_int, report_stale, seed_arg,
+                     size_arg, text_arg)
 
 X0 = [0.0, 0.15, -0.1, 0.0, 0.0, 0.0]
 DELTA_CHOICES = {"exact": "exact", "eq34": "eq34", "prop1": "eq34"}   # "prop1": the former name of eq34
 
 
+#: memory a point of the tuning grid takes (the arrays of (65) and the CSV's frame; measured
+#: about 60 bytes a point on large grids): grids that would not fit are refused
+GRID_POINT_BYTES = 256
+#: memory of a horizon certificate per N² (its relaxed-DP linear program; measured 97 N² bytes)
+HORIZON_BYTES_PER_N2 = 128
+
+
+def _axis_size(spec: list[str], name: str) -> int:
+    """NUM of START STOP NUM (an integer >= 1; errors name the option)."""
+    from ..checks import cli_type, integer
+    from ..errors import ParameterError
+    try:
+        return cli_type(integer, low=1)(spec[2])
+    except argparse.ArgumentTypeError as exc:
+        raise ParameterError(f"--{name} START STOP NUM: NUM {exc}") from None
+
+
 def _axis(spec: list[str], name: str) -> np.ndarray:
     """START STOP NUM -> a 1-D grid; errors name the option."""
+    from ..checks import cli_type, number
     from ..errors import ParameterError
-    start, stop, num = spec
+    start, stop, _ = spec
     try:
-        a, b = float(start), float(stop)
-    except ValueError:
-        raise ParameterError(f"--{name} START STOP NUM: START and STOP must be numbers, got {start!r} {stop!r}") from None
-    try:
-        n = int(num)
-    except ValueError:
-        raise ParameterError(f"--{name} START STOP NUM: NUM must be an integer, got {num!r}") from None
-    if not (math.isfinite(a) and math.isfinite(b)):
-        raise ParameterError(f"--{name}: START and STOP must be finite")
-    if n < 1:
-        raise ParameterError(f"--{name}: NUM={n} must be >= 1")
-    return np.round(np.linspace(a, b, n), 12)
+        a, b = (cli_type(number)(v) for v in (start, stop))
+    except argparse.ArgumentTypeError as exc:
+        raise ParameterError(f"--{name} START STOP NUM: START and STOP must be finite numbers: {exc}") from None
+    return np.round(np.linspace(a, b, _axis_size(spec, name)), 12)
+
+
+def horizon_arg(low: int):
+    """An argparse type: a horizon N >= ``low`` whose certificate (an N × N linear program) fits
+    in memory."""
+    as_int = int_at_least(low)
+
+    def parse(text: str) -> int:
+        from ..errors import ParameterError
+        n = as_int(text)
+        try:
+            check_size("value", n, HORIZON_BYTES_PER_N2 * float(n), "horizon steps (an N x N linear program)")
+        except ParameterError as exc:
+            raise argparse.ArgumentTypeError(str(exc)[len("value: "):]) from None
+        return n
+
+    parse.__name__ = "integer"
+    return parse
 
 
 def cmd_grid(a) -> int:
@@ -39,6 +68,8 @@ def cmd_grid(a) -> int:
     from ..certificates.tuning import grid_search
     from ..errors import ParameterError
     from ..model.vehicle import Vehicle
+    sizes = [_axis_size(getattr(a, n), n) for n in ("k1", "k2", "m2", "m3")]
+    check_size("--k1 × --k2 × --m2 × --m3", math.prod(sizes), GRID_POINT_BYTES, "grid points")
     k1, k2, m2, m3 = (_axis(getattr(a, n), n) for n in ("k1", "k2", "m2", "m3"))
     if np.any(k1 >= 0):
         raise ParameterError(f"--k1: every k1 must be < 0 by (26), got {k1[k1 >= 0].tolist()}")
@@ -116,7 +147,7 @@ def cmd_optimize(a) -> int:
     if a.validate:
         out["validation"] = validate_horizon_certificate(cert, n_states=a.validate, seed=a.seed).to_dict()
     if a.json:
-        print(json.dumps(out, indent=2, default=float))
+        print(json_text(out, indent=2))
     else:
         print(f"bound {a.bound}: N_min = {out['N_min']}, alpha_N = {out['alpha']:.4g}, "
               f"covers V_N <= {out['sublevel']:.4g}")
@@ -138,27 +169,48 @@ def cmd_optimize(a) -> int:
 
 
 def cmd_horizon(a) -> int:
+    """The three certificates at the horizon N examined (``--N``, default the design's, at least 2),
+    each with its N_min; with ``--x0``, V_N(x0) at that same N (covered when the certificate
+    certifies N and V_N(x0) <= c_ℓ) and, when N_min differs, V at N_min (covered there)."""
     from ..analysis.horizon_validation import covers
     from ..certificates.horizon import BOUNDS, horizon_certificate
-    spec = _load(a.design)
+    spec = _load(a.design).replace(scheme="u-nmpc")
     rule = DELTA_CHOICES[a.delta]
+    N = a.N or max(2, spec.N)
+    check_size("--N", N, HORIZON_BYTES_PER_N2 * float(N), "horizon steps (an N x N linear program)")
+    values: dict[int, float] = {}              # V_N(x0) per N: it does not depend on the bound
+
+    def at(cert) -> dict:
+        if cert.N not in values:
+            values[cert.N] = covers(cert, a.x0)[1]
+        v = values[cert.N]
+        return {"N": cert.N, "V_N": v, "sublevel": cert.sublevel, "certified": cert.certified,
+                "covered": bool(cert.certified and v <= cert.sublevel)}
+
     rows = []
     for b in BOUNDS:
-        c = horizon_certificate(spec.replace(scheme="u-nmpc", N=a.N or max(2, spec.N)), b, rule)
-        r = {"bound": b, "N": c.N, "alpha_at_N": c.alpha_lp, "N_min": c.N_min, "sublevel": c.sublevel,
-             "delta": c.delta, "delta_rule": c.delta_rule}
-        if a.x0 is not None and c.N_min is not None:
-            cu = horizon_certificate(spec.replace(scheme="u-nmpc", N=c.N_min), b, rule)
-            inside, V = covers(cu, a.x0)
-            r.update(V_N_x0=V, x0_covered=inside, alpha_at_N_min=cu.alpha_lp)
+        c = horizon_certificate(spec.replace(N=N), b, rule)
+        r = {"bound": b, "N": c.N, "alpha_at_N": c.alpha_lp, "certified_at_N": c.certified, "N_min": c.N_min,
+             "sublevel": c.sublevel, "delta": c.delta, "delta_rule": c.delta_rule}
+        if a.x0 is not None:
+            r["x0"] = at(c)
+            if c.N_min is not None and c.N_min != c.N:
+                r["x0_at_N_min"] = at(horizon_certificate(spec.replace(N=c.N_min), b, rule))
         rows.append(r)
     if a.json:
-        print(json.dumps(rows, indent=2, default=float))
+        print(json_text(rows, indent=2))
     else:
         for r in rows:
-            extra = f", V_N(x0) = {r['V_N_x0']:.4f} ({'covered' if r['x0_covered'] else 'not covered'})" if "V_N_x0" in r else ""
-            print(f"{r['bound']:>9}: N_min = {r['N_min']}, alpha_{r['N']} = {r['alpha_at_N']:.4g}, "
-                  f"covers V_N <= {r['sublevel']:.4g}{extra}")
+            line = (f"{r['bound']:>9}: N_min = {r['N_min']}, alpha_{r['N']} = {r['alpha_at_N']:.4g} "
+                    f"({'certifies' if r['certified_at_N'] else 'does not certify'} N = {r['N']}), "
+                    f"covers V_N <= {r['sublevel']:.4g}")
+            for key in ("x0", "x0_at_N_min"):
+                if key in r:
+                    x = r[key]
+                    what = ("covered" if x["covered"] else
+                            "not covered" + ("" if x["certified"] else f": N = {x['N']} is not certified"))
+                    line += ("; at N_min: " if key == "x0_at_N_min" else "; ") + f"V_{x['N']}(x0) = {x['V_N']:.4f} ({what})"
+            print(line)
     return EXIT_OK
 
 
@@ -180,16 +232,16 @@ def add_parser(sub) -> None:
     g.add_argument("--U", type=positive_float, default=1.0875,
                    help="U_x = U_y = U_z, satisfying (27)-(29) (default 1.0875)")
     g.add_argument("--top", type=positive_int, default=4, help="rows to print (default 4)")
-    g.add_argument("--out", default="out/grid.csv", help="CSV file (default out/grid.csv)")
+    g.add_argument("--out", type=text_arg, default="out/grid.csv", help="CSV file (default out/grid.csv)")
     g.set_defaults(func=cmd_grid)
     tb = ts.add_parser("tables", help="Tables I-II and Figures 1-2")
-    tb.add_argument("--out", default="out/tables", help="output folder (default out/tables)")
+    tb.add_argument("--out", type=text_arg, default="out/tables", help="output folder (default out/tables)")
     tb.set_defaults(func=cmd_tables)
     o = ts.add_parser("optimize", help="continuous optimisation of a u-NMPC certificate over (k1, k2, M)")
     o.add_argument("--bound", choices=["paper", "lyapunov", "growth"], default="growth")
     o.add_argument("--design", default="table_iv_u_nmpc", help="design file giving Q, R, U, vehicle "
                                                               "(default: the packaged table_iv_u_nmpc)")
-    o.add_argument("--horizon", type=int_at_least(2), default=None,
+    o.add_argument("--horizon", type=horizon_arg(2), default=None,
                    help="horizon to certify, >= 2 (default: the smallest possible)")
     o.add_argument("--delta", choices=sorted(DELTA_CHOICES), default="exact",
                    help="X_f level: largest admissible (exact) or δ of (34) (eq34; 'prop1' is its old name); "
@@ -198,15 +250,16 @@ def add_parser(sub) -> None:
     o.add_argument("--q-max", type=float_at_least(1.0), default=100.0,
                    help="largest scale q of Q with --optimize-q, >= 1 (default 100)")
     o.add_argument("--x0", nargs=6, type=finite_float, default=None, help="check whether x0 is covered (solves V_N(x0))")
-    o.add_argument("--validate", type=int_at_least(0), default=0, metavar="N",
+    o.add_argument("--validate", type=size_arg(4096, "sampled states", low=0), default=0, metavar="N",
                    help="validate on N sampled states (solves u-NMPC)")
-    o.add_argument("--seed", type=int, default=0)
+    o.add_argument("--seed", type=seed_arg, default=0, help="seed of the validation's states (default 0)")
     o.add_argument("--json", action="store_true")
     o.set_defaults(func=cmd_optimize)
     h = ts.add_parser("horizon", help="the three horizon certificates of a design file")
     h.add_argument("design", help="design file (e.g. scenarios/table_iv_u_nmpc.toml) or a packaged name")
     h.add_argument("--delta", choices=sorted(DELTA_CHOICES), default="exact")
-    h.add_argument("--N", type=int_at_least(2), default=None, help="horizon to examine, >= 2 (default: the design's)")
-    h.add_argument("--x0", nargs=6, type=finite_float, default=None)
+    h.add_argument("--N", type=horizon_arg(2), default=None, help="horizon to examine, >= 2 (default: the design's)")
+    h.add_argument("--x0", nargs=6, type=finite_float, default=None,
+                   help="a state: V_N(x0) at the N examined (and at each certificate's N_min), covered or not")
     h.add_argument("--json", action="store_true")
     h.set_defaults(func=cmd_horizon)

@@ -1,5 +1,5 @@
 """Input: design, vehicle and scenario files (TOML with ``base`` inheritance), the packaged data
-(:mod:`.resources`) and the scenario registry (:mod:`.scenarios`)."""
+(:mod:`.resources`) and the scenario files and the registry of their names (:mod:`.scenario_files`)."""
 
 from .._lazy import lazy_exports
 
@@ -9,8 +9,8 @@ _EXPORTS = {
     "load_spec": ".designs", "spec_from_dict": ".designs", "load_vehicle": ".designs",
     "vehicle_from_dict": ".designs", "paper_values": ".designs", "flight_spec_from_dict": ".designs",
     "load_inner_loop": ".designs",
-    "load_scenario": ".scenarios", "load_controller_config": ".scenarios", "scenario_path": ".scenarios",
-    "packaged_scenarios": ".scenarios",
+    "load_scenario": ".scenario_files", "load_controller_config": ".scenario_files",
+    "scenario_path": ".scenario_files", "packaged_scenarios": ".scenario_files", "given_settings": ".scenario_files",
 }
 __all__ = list(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

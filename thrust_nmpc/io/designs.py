@@ -50,6 +50,7 @@ from pathlib import Path
 
 from ..certificates.design import ControllerSpec
 from ..certificates.flight import FlightSpec
+from ..checks import flag, number
 from ..errors import ParameterError
 from ..model.inner_loop import InnerLoop
 from ..model.local_controller import FeedbackGains
@@ -85,9 +86,10 @@ def vehicle_from_dict(data: dict, source: str = "vehicle") -> Vehicle:
     """Build a :class:`Vehicle` from a mapping (module doc); unknown keys are an error."""
     check_keys(data, VEHICLE_KEYS, REQUIRED_VEHICLE_KEYS, source, "a vehicle")
     for key in REQUIRED_VEHICLE_KEYS:
-        v = data[key]
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise ParameterError(f"{source}: {key}={v!r} must be a number")
+        try:
+            number(key, data[key], finite=False)       # the ranges are the Vehicle's to check
+        except ParameterError as exc:
+            raise ParameterError(f"{source}: {exc}") from None
     if "inner_loop" in data:                 # validated here too, so that a bad table fails on load
         InnerLoop.from_dict(data["inner_loop"], source=f"{source}[inner_loop]")
     return Vehicle(g=float(data["g"]), dt=float(data["dt"]), T_limit=float(data["T_limit"]),
@@ -130,9 +132,12 @@ def flight_spec_from_dict(data: dict, source: str = "design") -> FlightSpec:
         loop = InnerLoop.from_dict(veh_value.get("inner_loop", {}), source=f"{source}[vehicle][inner_loop]")
     if "inner_loop" in data:
         loop = InnerLoop.from_dict(data["inner_loop"], source=f"{source}[inner_loop]", base=loop)
-    for key, typ in (("kappa", (int, float)), ("disturbance_bound", (int, float)), ("offset_free", bool)):
-        if key in data and (not isinstance(data[key], typ) or (typ is not bool and isinstance(data[key], bool))):
-            raise ParameterError(f"{source}: {key}={data[key]!r} must be " + ("true or false" if typ is bool else "a number"))
+    try:
+        for key, check in (("kappa", number), ("disturbance_bound", number), ("offset_free", flag)):
+            if key in data:
+                check(key, data[key])
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
     kw = {k: data[k] for k in ("kappa", "offset_free", "disturbance_bound") if k in data}
     try:
         return FlightSpec(scheme=data["scheme"], vehicle=vehicle, loop=loop, Q_state=data["Q"], R=data["R"],

@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from . import interrupts
+from ..checks import flag, integer, memory_request, number
 from ..errors import ParameterError, RunInterrupted, SimulationError, SolveError
 from ..linalg import as_finite_array
 from ..nmpc.controller import Controller, StepInfo
@@ -35,6 +36,9 @@ log = logging.getLogger(__name__)
 
 STATE_COLUMNS = ["x", "y", "z", "vx", "vy", "vz"]
 INPUT_COLUMNS = ["T", "phi", "theta"]
+#: memory a simulated step takes (its log row, the plant's records; measured about 2.5 kB): a run
+#: of more steps than fit in memory is refused before it starts
+STEP_BYTES = 4096
 
 
 @dataclass(frozen=True)
@@ -62,18 +66,16 @@ class RunOptions:
     settle: tuple | None = None
 
     def __post_init__(self):
-        s = self.steps
-        if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1):
-            raise ParameterError(f"steps={s!r} must be an integer >= 1 (or None: the scenario's)")
+        if self.steps is not None:
+            object.__setattr__(self, "steps", integer("steps", self.steps, low=1))
+        object.__setattr__(self, "progress", flag("progress", self.progress))
         if self.plant is not None and not isinstance(self.plant, PlantSettings):
             raise ParameterError(f"plant={self.plant!r} must be PlantSettings or None")
         if self.settle is not None:
-            try:
-                tol, sec = (float(v) for v in self.settle)
-            except (TypeError, ValueError):
-                raise ParameterError(f"settle={self.settle!r} must be (tol, seconds) or None") from None
-            if not (tol > 0 and sec > 0 and np.isfinite(tol) and np.isfinite(sec)):
-                raise ParameterError(f"settle={self.settle!r}: tol and seconds must be finite and > 0")
+            if isinstance(self.settle, (str, bytes)) or not hasattr(self.settle, "__len__") or len(self.settle) != 2:
+                raise ParameterError(f"settle={self.settle!r} must be (tol, seconds) or None")
+            tol = number("settle tol", self.settle[0], low=0.0, low_open=True)
+            sec = number("settle seconds", self.settle[1], low=0.0, low_open=True)
             object.__setattr__(self, "settle", (tol, sec))
 
 
@@ -88,11 +90,14 @@ class ClosedLoopResult:
     T_computed, phi_computed, theta_computed (the controller's output at k, applied by the plant
     after its own latency), the plant's extra columns (yaw_true, delay_steps) and
     ``compensated_steps`` (the controller's own delay model).  ``stopped`` is None for a complete
-    run, else the reason.  ``setup_s`` is the one-off set-up of the solver, before the first step;
+    run, else the reason; a run stopped by Ctrl-C (the partial result of
+    :class:`~thrust_nmpc.errors.RunInterrupted`) ends with a row marked ``interrupted`` holding
+    the state at which it stopped.  ``scheme`` is the controller's scheme (``controller`` is its
+    former name).  ``setup_s`` is the one-off set-up of the solver, before the first step;
     ``backend`` names the solve path."""
 
     scenario: str
-    controller: str
+    scheme: str
     log: pd.DataFrame
     stopped: str | None = None
     setup_s: float = 0.0
@@ -101,6 +106,11 @@ class ClosedLoopResult:
     @property
     def completed(self) -> bool:
         return self.stopped is None
+
+    @property
+    def controller(self) -> str:
+        """The former name of :attr:`scheme` ("nmpc-t", "u-nmpc" or "local")."""
+        return self.scheme
 
     @property
     def states(self) -> np.ndarray:
@@ -137,6 +147,23 @@ def _row(k: int, dt: float, x_true, applied, info: StepInfo | None, delta: float
     return r
 
 
+def _interrupted_row(k: int, dt: float, plant, delta: float, detailed: bool, extra) -> dict:
+    """The last row of a run stopped by Ctrl-C at step k: the plant's state then (the state the
+    step started from when the interrupt came before the plant advanced), no input, marked
+    ``interrupted``."""
+    try:
+        x = np.array(plant.state, float)
+    except Exception:                          # a plant that cannot say: the state is not known
+        x = np.full(6, np.nan)
+    try:
+        more = extra(k)
+    except Exception:
+        more = {}
+    r = _row(k, dt, x, None, None, delta, detailed, more)
+    r.update(status="interrupted", action="interrupted")
+    return r
+
+
 def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = None, *,
                     plant=None, controller: Controller | None = None) -> ClosedLoopResult:
     """Simulate ``scenario`` from ``x0`` (default ``scenario.x0``) under ``options``.
@@ -155,6 +182,7 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
     veh = d.spec.vehicle
     x_init = scenario.x0 if x0 is None else as_finite_array("x0", x0, (6,))
     steps = scenario.steps if opts.steps is None else opts.steps
+    memory_request("steps", steps, STEP_BYTES, what="closed-loop steps")
     if plant is None:
         plant = make_plant(opts.plant if opts.plant is not None else scenario.plant, veh, scenario.psi, steps)
     if controller is None:
@@ -208,10 +236,11 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
             rows.append(_row(k, veh.dt, np.array(plant.state, float), None, None, d.delta, detailed, extra(k)))
     except KeyboardInterrupt:
         interrupts.clear()
-        partial = ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows),
+        rows.append(_interrupted_row(k, veh.dt, plant, d.delta, detailed, extra))
+        partial = ClosedLoopResult(scenario.name, scenario.scheme, pd.DataFrame(rows),
                                    f"interrupted at k={k}", ctrl.setup_s, ctrl.backend)
         raise RunInterrupted(f"{scenario.name}: interrupted at k={k}", partial) from None
     if stopped is not None:
         log.warning("[%s] stopped: %s", scenario.name, stopped)
-    return ClosedLoopResult(scenario.name, scenario.controller, pd.DataFrame(rows), stopped,
+    return ClosedLoopResult(scenario.name, scenario.scheme, pd.DataFrame(rows), stopped,
                             ctrl.setup_s, ctrl.backend)

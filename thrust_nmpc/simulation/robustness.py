@@ -10,9 +10,10 @@ that it and every smaller value stabilize, and the residual motion at each point
 delay axis the controller is run both as the paper's (uncompensated) and predicting through its
 own queued outputs (``delay_steps`` equal to the plant's: "compensated").
 
-The points are independent: :func:`sweep_campaign` makes them a campaign
-(:mod:`thrust_nmpc.campaigns`, one :func:`sweep_point` task per point) that ``thrust-nmpc run
-experiment --sweep`` runs on Dask; :func:`robustness_sweep` runs them here, one after the other.
+The points are independent: :func:`thrust_nmpc.campaigns.sweep.sweep_campaign` makes them a
+campaign (one :func:`sweep_point` per task, its controller compiled once per worker) that
+``thrust-nmpc run experiment --sweep`` runs on Dask; :func:`robustness_sweep` runs them here, one
+after the other.  (This module imports no campaign code: the campaign is built on it.)
 """
 
 from __future__ import annotations
@@ -47,26 +48,19 @@ def sweep_points(grid: dict | None = None, delay_compensation_too: bool = True) 
     return points
 
 
-def sweep_point(scenario: Scenario, axis: str, value, plant: PlantSettings, compensated: bool, steps: int) -> dict:
-    """One point of the sweep: a closed loop on ``plant`` and its assessment (a pure function; the
-    controller is compiled once per process, :func:`~thrust_nmpc.campaigns.cache.cached_controller`)."""
-    from ..campaigns.cache import cached_controller
-    sc = scenario.with_settings(delay_steps=plant.delay_steps if compensated else 0)
-    r = run_closed_loop(sc, options=RunOptions(plant=plant, steps=steps), controller=cached_controller(sc))
+def point_scenario(scenario: Scenario, plant: PlantSettings, compensated: bool) -> Scenario:
+    """The scenario a sweep point runs: ``scenario``'s controller, predicting through the plant's
+    delay when ``compensated`` (else the paper's, uncompensated)."""
+    return scenario.with_settings(delay_steps=plant.delay_steps if compensated else 0)
+
+
+def sweep_point(scenario: Scenario, axis: str, value, plant: PlantSettings, compensated: bool, steps: int,
+                controller=None) -> dict:
+    """One point of the sweep: a closed loop on ``plant`` and its assessment (a pure function).
+    ``controller``: a Controller of :func:`point_scenario`'s settings to reuse (default: a new one)."""
+    sc = point_scenario(scenario, plant, compensated)
+    r = run_closed_loop(sc, options=RunOptions(plant=plant, steps=steps), controller=controller)
     return {"controller": scenario.name, "axis": axis, "value": value, **assess(r, scenario.design.spec.vehicle)}
-
-
-def sweep_campaign(scenarios, steps: int = 100, grid: dict | None = None, delay_compensation_too: bool = True,
-                   name: str = "robustness"):
-    """The sweep of every scenario of ``scenarios`` as a campaign of :func:`sweep_point` tasks."""
-    from ..campaigns.engine import Campaign, Task
-    tasks, spec = [], {"steps": steps, "grid": grid or DEFAULT_GRID, "scenarios": []}
-    for sc in scenarios:
-        spec["scenarios"].append({"name": sc.name, "controller": sc.controller, "horizon": sc.horizon,
-                                  "settings": repr(sc.settings), "x0": sc.x0.tolist()})
-        for axis, v, ps, comp in sweep_points(grid, delay_compensation_too):
-            tasks.append(Task(f"{sc.name}/{axis}/{v}", sweep_point, (sc, axis, v, ps, comp, steps)))
-    return Campaign(name, tasks, spec)
 
 
 def summarise_sweep(points: pd.DataFrame) -> pd.DataFrame:

@@ -67,9 +67,17 @@ class Scenario:
             raise ParameterError(f"plant={self.plant!r} must be PlantSettings or None")
 
     @property
-    def controller(self) -> str:
-        """``"nmpc-t"``, ``"u-nmpc"`` or ``"local"`` (u_loc (22) alone)."""
+    def scheme(self) -> str:
+        """``"nmpc-t"``, ``"u-nmpc"`` or ``"local"`` (u_loc (22) alone): the scheme of the
+        scenario's controller, the same name and value as :attr:`Controller.scheme
+        <thrust_nmpc.nmpc.controller.Controller.scheme>`."""
         return "local" if self.settings.law == "local" else self.design.spec.scheme
+
+    @property
+    def controller(self) -> str:
+        """The former name of :attr:`scheme` (kept for code written against it; a scenario file
+        still says ``controller = "..."``)."""
+        return self.scheme
 
     @property
     def horizon(self) -> int:
