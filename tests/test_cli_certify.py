@@ -39,3 +39,38 @@ def test_certify_bad_file_exit_2(tmp_path, capsys):
 def test_console_script_help():
     r = subprocess.run([sys.executable, "-m", "thrust_nmpc.cli", "certify", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--json" in r.stdout
+
+
+def test_bad_arguments_exit_2_naming_the_argument(capsys, root):
+    from clitools import cli
+    for argv, words in [(["--samples", "0"], "argument --samples: 0 must be an integer >= 2"),
+                        (["--samples", "-5"], "argument --samples: -5 must be an integer >= 2"),
+                        (["--samples", "1e11"], "argument --samples: '1e11' is not an integer"),
+                        (["--psi", "0"], "argument --psi: 0 must be an integer >= 1"),
+                        (["--psi", "1e10"], "argument --psi: '1e10' is not an integer"),
+                        (["--seed", "-1"], "argument --seed: -1 must be an integer >= 0"),
+                        (["--seed", str(2**63)], "must be an integer >= 0 and <= 9223372036854775807"),
+                        (["--seed", "0.5"], "argument --seed: '0.5' is not an integer")]:
+        rc, _, err = cli(capsys, "certify", *argv, "table_iv_u_nmpc")
+        assert rc == 2 and words in err, (argv, err)
+    rc, _, err = cli(capsys, "certify", root / "scenarios")
+    assert rc == 2 and "is a directory, not a TOML file" in err
+    rc, _, err = cli(capsys, "certify", "table_iv_u_nmpc", "--samples", 10**11)
+    assert rc == 2 and "--samples × --psi: 1,300,000,000,000 audited (state, yaw) pairs would need about" in err
+
+
+def test_a_base_cycle_is_an_error(tmp_path, capsys):
+    from clitools import cli, scenario_file
+    scenario_file(tmp_path, "a.toml", 'base = "b.toml"\nN = 3\n')
+    scenario_file(tmp_path, "b.toml", 'base = "a.toml"\n')
+    scenario_file(tmp_path, "self.toml", 'base = "self.toml"\n')
+    for f in ["a.toml", "self.toml"]:
+        rc, _, err = cli(capsys, "certify", tmp_path / f)
+        assert rc == 2 and "'base' files form a cycle" in err
+
+
+def test_json_is_strict_json(capsys):
+    """No NaN or Infinity in the JSON: a quantity that is not a finite number is null."""
+    assert main(["certify", "--json", "--samples", "20", "--psi", "2", "flight_u_nmpc"]) in (0, 1)
+    text = capsys.readouterr().out
+    json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(AssertionError(f"{c} in the JSON")))

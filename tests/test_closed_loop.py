@@ -219,3 +219,23 @@ def test_run_options_validation(scen):
             RunOptions(steps=bad)
     with pytest.raises(ParameterError, match="options="):
         run_closed_loop(scen["3"], options={"steps": 3})
+
+
+def test_steps_and_settle_are_checked():
+    """Steps are integers >= 1 (not 2.5, not True) that fit in memory; settle is (tol, seconds) > 0."""
+    import pytest
+
+    from thrust_nmpc.errors import ParameterError
+    from thrust_nmpc.io import load_scenario
+    from thrust_nmpc.simulation import RunOptions, run_closed_loop
+    for bad in [2.5, 0, -5, True]:
+        with pytest.raises(ParameterError, match="steps=.* must be an integer >= 1"):
+            RunOptions(steps=bad)
+    s3 = load_scenario("3")[0]
+    with pytest.raises(ParameterError, match="steps=2.5 must be an integer >= 1"):
+        s3.replace(steps=2.5)
+    with pytest.raises(ParameterError, match="steps: 1,000,000,000,000,000 closed-loop steps would need about"):
+        run_closed_loop(load_scenario("4")[0], options=RunOptions(steps=10**15))
+    for bad in [(0.0, 1.0), (0.1, float("nan")), "ab", (1,)]:
+        with pytest.raises(ParameterError, match="settle"):
+            RunOptions(settle=bad)

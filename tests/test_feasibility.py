@@ -55,3 +55,13 @@ def test_reachability_proof_never_contradicts_a_verified_plan(d1, y, z, vy, vz, 
         assert not cert.proven, (x, psi, cert.gap)
     if cert.proven:
         assert not (v <= d1.delta)
+
+
+def test_classify_feasibility_proves_5_m_outside_x_n():
+    """Scenario 1's NMPC-t from y = 5 m: a reachability proof (a separating hyperplane), not an
+    opaque solver failure."""
+    from thrust_nmpc.analysis.feasibility import classify_feasibility
+    from thrust_nmpc.nmpc import NMPCProblem
+    s1 = load_scenario("1")[0]
+    f = classify_feasibility(NMPCProblem(s1.design), [0, 5, 0, 0, 0, 0], 0.0)
+    assert f.verdict == "infeasible" and "reachability bound" in f.reason and f.margin > 0

@@ -1,6 +1,9 @@
 """Property-based fuzz of what a user hands the package: design files, scenario files (random keys,
-types, shapes and values, written as TOML) and command lines.  Every case ends with exit code 0, 1
-or 2 and a message — never a traceback, never another exception."""
+types, shapes and values, written as TOML), command lines, every numeric argument at its extremes
+(sizes, seeds, int64 and float overflow, non-real spellings), scheduler addresses (malformed, a
+closed loopback port, loopback servers that are not Dask's; nothing off this machine), and
+non-real values handed to the library.  Every case ends with exit code 0, 1 or 2 and a message —
+never a traceback, never another exception.  Derandomised: the same cases every run."""
 import json
 import math
 import os
@@ -8,13 +11,14 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from clitools import no_figures  # noqa: F401  (a fixture)
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from thrust_nmpc.cli import main
 from thrust_nmpc.errors import ThrustNMPCError
 from thrust_nmpc.io.designs import DESIGN_KEYS
-from thrust_nmpc.io.scenarios import SCENARIO_KEYS, load_scenario
+from thrust_nmpc.io.scenario_files import SCENARIO_KEYS, load_scenario
 
 FUZZ_SCALE = float(os.environ.get("THRUST_NMPC_FUZZ_SCALE", "1"))
 
@@ -129,16 +133,6 @@ def run_cli(argv, capsys):
 
 
 _TMP = Path(tempfile.mkdtemp(prefix="thrust_nmpc_fuzz_"))
-
-
-@pytest.fixture
-def no_figures(monkeypatch):
-    """The figures (tested elsewhere) are most of a one-step run's time: not drawn here."""
-    import thrust_nmpc.cli.run as run
-    import thrust_nmpc.reports.figures as figures
-    monkeypatch.setattr(run, "_figures", lambda *a, **k: None)
-    for name in ("fig4_positions", "fig5_inputs", "fig6_compute"):
-        monkeypatch.setattr(figures, name, lambda *a, **k: None)
 
 
 def write(name: str, d: dict) -> Path:
@@ -282,7 +276,7 @@ def test_fuzz_degenerate_gains(a, b, m):
     ({"plant": {"seed": -1}}, "seed=-1 must be an integer >= 0"),
     ({"plant": {"noise_std": "abc"}}, "[plant]"),
     ({"plant": {"noise_std": [0.1, 0.2]}}, "[plant]"),
-    ({"plant": {"rtol": 0}}, "rtol=0 must be > 0"),
+    ({"plant": {"rtol": 0}}, "rtol=0.0 must be a number > 0"),
     ({"plant": {"yaw_model": "local"}}, "[plant]: yaw_model='local' is not one of"),
 ])
 def test_fuzz_findings(capsys, no_figures, extra, words):
@@ -294,3 +288,207 @@ def test_fuzz_findings(capsys, no_figures, extra, words):
         assert words in str(exc), str(exc)
     else:
         raise AssertionError("accepted")
+
+
+# ---------------------------------------------------------------- numeric arguments at their extremes
+#: integers at and past every bound (seeds, sizes, int64 and float overflow), numbers that are not
+#: finite or not real, spellings Python's int() and float() accept (underscores, other scripts' digits)
+EXTREMES = ["0", "1", "2", "-1", "-0", "3.0", "2.5", "1e3", "1e11", "1e308", "1e309", "-1e309", "nan", "inf", "-inf",
+            "9223372036854775807", "9223372036854775808", "-9223372036854775809", "1" + "0" * 30, "1_0", " 2 ",
+            "0x10", "1+2j", "2j", "١", "２", "", "abc", "+3", "--2"]
+#: one numeric slot per template ({}), everything else small: a valid value runs for a moment
+TEMPLATES = [
+    ["certify", "table_iv_u_nmpc", "--samples", "{}", "--psi", "1"],
+    ["certify", "table_iv_u_nmpc", "--samples", "2", "--psi", "{}"],
+    ["certify", "table_iv_u_nmpc", "--samples", "2", "--psi", "1", "--seed", "{}"],
+    ["tune", "horizon", "table_iv_u_nmpc", "--N", "{}"],
+    ["tune", "horizon", "table_iv_u_nmpc", "--N", "3", "--x0", "0", "0.1", "{}", "0", "0", "0"],
+    ["tune", "grid", "--k1", "-1.3", "-1.1", "{}", "--k2", "-1.0", "-0.8", "2", "--m2", "1", "2", "2", "--m3", "0",
+     "0.5", "2", "--out", "{tmp}/g.csv"],
+    ["tune", "grid", "--k1", "-1.3", "{}", "2", "--k2", "-1.0", "-0.8", "2", "--m2", "1", "2", "2", "--m3", "0",
+     "0.5", "2", "--out", "{tmp}/g.csv"],
+    ["tune", "grid", "--q", "{}", "--k1", "-1.3", "-1.1", "2", "--k2", "-1.0", "-0.8", "2", "--m2", "1", "2", "2",
+     "--m3", "0", "0.5", "2", "--out", "{tmp}/g.csv"],
+    ["tune", "grid", "--top", "{}", "--k1", "-1.3", "-1.1", "2", "--k2", "-1.0", "-0.8", "2", "--m2", "1", "2", "2",
+     "--m3", "0", "0.5", "2", "--out", "{tmp}/g.csv"],
+    ["tune", "optimize", "--horizon", "{}", "--q-max", "0.5", "--optimize-q"],       # refused before optimising
+    ["run", "4", "--steps", "{}", "--out", "{tmp}/r", "--quiet"],
+    ["campaign", "roa", "1", "--grid", "{}x2", "{sched}", "--out", "{tmp}/roa", "--restart"],
+    ["campaign", "roa", "1", "--grid", "2x2", "--psi", "{}", "{sched}", "--out", "{tmp}/roa", "--restart"],
+    ["campaign", "rays", "1", "--directions", "1", "--seed", "{}", "--r-max", "0.05", "--ray-tol", "0.05", "{sched}",
+     "--out", "{tmp}/rays", "--restart"],
+    ["campaign", "rays", "1", "--directions", "1", "--r-max", "{}", "--ray-tol", "0.5", "{sched}", "--out",
+     "{tmp}/rays", "--restart"],
+    ["campaign", "montecarlo", "4", "--samples", "{}", "--steps", "2", "{sched}", "--out", "{tmp}/mc", "--restart"],
+    ["campaign", "montecarlo", "4", "--samples", "1", "--seed", "{}", "--steps", "2", "{sched}", "--out", "{tmp}/mc",
+     "--restart"],
+    ["campaign", "roa", "1", "--grid", "2x2", "--workers", "{}", "--out", "{tmp}/w"],  # refused, or a scheduler below
+]
+#: where a valid value would make a long run (V_N solved at N_min = 152; rays searched far): a
+#: valid value is replaced there by one of the same kind that stays short (the argument's checks are
+#: the same; what the run does with such values is tested elsewhere)
+_SHORT = {4: "nan", 14: "0.05"}
+
+
+def _finite(value: str) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except ValueError:
+        return False
+
+
+def _expand(template, value, sched):
+    out = []
+    for a in template:
+        if a == "{sched}":
+            out += ["--scheduler", sched, "--quiet"]
+        else:
+            out.append(a.replace("{}", value).replace("{tmp}", str(_TMP)))
+    return out
+
+
+@fuzz(60)
+@given(st.integers(0, len(TEMPLATES) - 1), st.sampled_from(EXTREMES))
+def test_fuzz_numeric_arguments_at_their_extremes(capsys, no_figures, dask_client, i, value):
+    """Every numeric argument at and past its bounds: exit 0, 1 or 2 with a message, never a
+    traceback, an OverflowError or an allocation the machine cannot make (a huge size is refused
+    naming the memory it would need)."""
+    if i in _SHORT and _finite(value):
+        value = _SHORT[i] if i != 14 or not 0 < float(value) <= 0.1 else value
+    argv = _expand(TEMPLATES[i], value, dask_client.scheduler.address)
+    if "--workers" in argv:                    # never start a LocalCluster here: only refusals
+        try:
+            from thrust_nmpc.cli.common import positive_int
+            positive_int(value)
+            argv += ["--scheduler", dask_client.scheduler.address, "--quiet"]
+        except Exception:
+            pass
+    rc = run_cli(argv, capsys)
+    event(f"{TEMPLATES[i][0]} {TEMPLATES[i][1]}: exit {rc}")
+
+
+# ---------------------------------------------------------------- scheduler addresses (this machine only)
+class _Server:
+    """A loopback TCP server that accepts and never answers, or answers ``reply`` (not Dask's)."""
+
+    def __init__(self, reply: bytes = b""):
+        import socket
+        import threading
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(16)
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.reply, self.stop, self.conns = reply, threading.Event(), []
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        while not self.stop.is_set():
+            try:
+                c, _ = self.sock.accept()
+            except OSError:
+                continue
+            self.conns.append(c)
+            if self.reply:
+                try:
+                    c.sendall(self.reply)
+                except OSError:
+                    pass
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(timeout=5)
+        for c in self.conns:
+            c.close()
+        self.sock.close()
+
+
+@pytest.fixture(scope="module")
+def loopback():
+    """Ports on this machine: closed, served by a silent server, served by a non-Dask one."""
+    import socket
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    closed = s.getsockname()[1]
+    s.close()
+    silent, http = _Server(), _Server(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+    yield {"closed": closed, "silent": silent.port, "http": http.port}
+    silent.close()
+    http.close()
+
+
+ADDRESSES = st.one_of(
+    st.sampled_from(["notanaddress", "tcp://", "tcp://127.0.0.1", "tcp://127.0.0.1:", "tcp://127.0.0.1:0",
+                     "tcp://127.0.0.1:65536", "tcp://127.0.0.1:-1", "tcp://:8786", "127.0.0.1:abc", "udp://127.0.0.1:1",
+                     "tcp://no-such-host.invalid:8786", "tcp://[::1", " ", "tcp://127.0.0.1:8786/extra",
+                     "{closed}", "{silent}", "{http}", "{dask}"]),
+    st.text(max_size=12))
+
+
+def _scheduler_case(capsys, monkeypatch, dask_client, loopback, address):
+    from thrust_nmpc.campaigns import engine
+    monkeypatch.setattr(engine, "PROBE_TIMEOUT_S", 0.5)
+    address = {"{closed}": f"tcp://127.0.0.1:{loopback['closed']}", "{silent}": f"tcp://127.0.0.1:{loopback['silent']}",
+               "{http}": f"tcp://127.0.0.1:{loopback['http']}", "{dask}": dask_client.scheduler.address}.get(address, address)
+    if address.startswith("-"):
+        address = " " + address                # argparse would take it for an option
+    rc = run_cli(["campaign", "montecarlo", "4", "--samples", "1", "--steps", "2", "--scheduler", address, "--quiet",
+                  "--out", _TMP / "sched", "--restart"], capsys)
+    assert rc == (0 if address == dask_client.scheduler.address else 2), (address, rc)
+    return rc
+
+
+@fuzz(25)
+@given(ADDRESSES)
+def test_fuzz_scheduler_addresses(capsys, monkeypatch, dask_client, loopback, address):
+    """Malformed addresses, a closed loopback port, loopback servers that are not Dask schedulers,
+    random text, and the real scheduler: exit 2 with a message (or 0 for the real one), at once or
+    within the probe's timeout — never a traceback or a hang past it."""
+    event(f"exit {_scheduler_case(capsys, monkeypatch, dask_client, loopback, address)}")
+
+
+@pytest.mark.parametrize("address", ["{closed}", "{silent}", "{http}", "{dask}"])
+def test_scheduler_addresses_on_loopback(capsys, monkeypatch, dask_client, loopback, address):
+    """Each loopback case for sure (the fuzz above draws among them)."""
+    _scheduler_case(capsys, monkeypatch, dask_client, loopback, address)
+
+
+# ---------------------------------------------------------------- non-real values handed to the library
+NON_REAL = st.one_of(st.complex_numbers(allow_nan=True, allow_infinity=True), st.booleans(), st.none(),
+                     st.text(max_size=4), st.integers(-2**70, 2**70), st.floats(allow_nan=True, allow_infinity=True),
+                     st.lists(st.complex_numbers(max_magnitude=3), min_size=6, max_size=6),
+                     st.lists(st.booleans(), min_size=6, max_size=6), st.just([1.0] * 6), st.just(()))
+
+
+@pytest.fixture(scope="module")
+def sc4():
+    return load_scenario("4")[0]
+
+
+@fuzz(120)
+@given(st.integers(0, 9), NON_REAL)
+def test_fuzz_non_real_values_in_the_library(sc4, which, v):
+    """What the CLI hands the library, handed non-real or odd values directly: a ParameterError
+    naming the parameter, or a result — never a TypeError, an OverflowError or a silently dropped
+    imaginary part."""
+    import numpy as np
+
+    from thrust_nmpc.analysis import regions as R
+    from thrust_nmpc.campaigns.montecarlo import draw, montecarlo_campaign
+    from thrust_nmpc.simulation import RunOptions, run_closed_loop
+    calls = [lambda: RunOptions(steps=v), lambda: RunOptions(settle=v), lambda: RunOptions(settle=(v, 1.0)),
+             lambda: R.SliceGrid(("y", "vy"), ((-1, 1), (-1, 1)), (2, 2), psi=v),
+             lambda: R.SliceGrid(("y", "vy"), ((-1, v), (-1, 1)), (2, 2)),
+             lambda: R.random_directions(v, 3), lambda: montecarlo_campaign(sc4, 1, seed=v, steps=1),
+             lambda: draw(sc4.x0, v, 0), lambda: R.check_settle(10, v, 0.1),
+             lambda: run_closed_loop(sc4, x0=v, options=RunOptions(steps=1))]
+    try:
+        out = calls[which]()
+    except ThrustNMPCError as exc:
+        event("ParameterError")
+        assert str(exc)
+        return
+    event("accepted")
+    if which == 9:                              # a run from x0 = v: v was six real numbers
+        assert np.isrealobj(out.states) and np.all(np.isfinite(out.states[0]))

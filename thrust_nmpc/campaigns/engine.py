@@ -43,7 +43,7 @@ from typing import Callable
 
 import pandas as pd
 
-from ..checks import integer
+from ..checks import integer, number
 from ..errors import ParameterError, RunInterrupted
 from .store import CampaignStore
 
@@ -204,13 +204,15 @@ def check_scheduler_address(scheduler: str) -> tuple[str, str, int]:
     return protocol, host, int(port)
 
 
-def probe_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+def probe_scheduler(scheduler: str, timeout: float | None = None) -> None:
     """Fail fast, with a :class:`ParameterError` saying why, unless a Dask scheduler answers at
     ``scheduler`` within ``timeout`` seconds: a malformed address, a host that does not resolve,
     a closed port (refused at once), or a server that does not answer Dask's handshake (which
-    ``distributed.Client`` would wait on past its own connect timeout)."""
+    ``distributed.Client`` would wait on past its own connect timeout).  ``timeout``: default
+    :data:`PROBE_TIMEOUT_S`."""
     import asyncio
     import socket as _socket
+    timeout = PROBE_TIMEOUT_S if timeout is None else number("timeout", timeout, low=0.0, low_open=True)
     protocol, host, port = check_scheduler_address(scheduler)
     if protocol == "inproc":
         return

@@ -7,16 +7,16 @@ LOG.csv`` (the inner loop's time constants and gains from a log), ``campaign roa
 (regions of attraction and Monte-Carlo campaigns on Dask).
 Exit codes: 0 success, 1 a certificate or run failed, 2 bad input, 130 interrupted.
 
-Importing this package loads nothing but :mod:`sys`: the subcommands (and numpy, pandas, Pyomo
-behind them) are imported inside :func:`main`, where a Ctrl-C during those imports is the same
-one-line exit 130 as a Ctrl-C during the work.
+Importing this package loads nothing but :mod:`sys` and :mod:`.startup`: the subcommands (and
+numpy, pandas, Pyomo behind them) are imported inside :func:`main`, where a Ctrl-C during those
+imports is the same one-line exit 130 as a Ctrl-C during the work.
 """
 
 from __future__ import annotations
 
 import sys
 
-EXIT_INTERRUPTED = 130
+from .startup import start
 
 
 def build_parser():
@@ -35,19 +35,8 @@ def build_parser():
     return p
 
 
-def interrupted_at_start(prog: str) -> int:
-    """The message and exit code of a Ctrl-C before the command started its work."""
-    print(f"{prog}: interrupted before the command started; nothing was computed", file=sys.stderr)
-    return EXIT_INTERRUPTED
-
-
 def main(argv: list[str] | None = None) -> int:
-    try:
-        from .common import guarded
-        args = build_parser().parse_args(argv)
-    except KeyboardInterrupt:              # Ctrl-C while importing the command's modules
-        return interrupted_at_start("thrust-nmpc")
-    return guarded(args.func, args, argv, "thrust-nmpc")
+    return start(build_parser, argv, "thrust-nmpc")
 
 
 if __name__ == "__main__":

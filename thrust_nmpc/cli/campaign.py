@@ -333,7 +333,7 @@ def _x0(sc, problem, names) -> "list[float]":
 # ---------------------------------------------------------------- roa
 def run_roa(args) -> int:
     from ..analysis.regions import certified as CERT, empirical as EMP, feasible_set as XN, geometry as G
-    from ..analysis.regions import inner_ellipsoid as ELL, records as REC
+    from ..analysis.regions import records as REC
     from ..reports.region_figures import slice_figure
     hw = dict(args.half_width)
     sc, problem, names = _prepare(args, ("--slice", args.slice), ("--half-width", hw))
@@ -387,7 +387,7 @@ def run_rays(args) -> int:
     import numpy as np
 
     from ..analysis.regions import certified as CERT, empirical as EMP, feasible_set as XN, geometry as G
-    from ..analysis.regions import inner_ellipsoid as ELL, records as REC
+    from ..analysis.regions import inner_ellipsoid as ELL
     from ..reports.region_figures import ray_figure
     sc, problem, names = _prepare(args, ("--states", args.states))
     base = G.random_directions(args.directions, len(args.states), args.seed)

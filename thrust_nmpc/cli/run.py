@@ -29,13 +29,12 @@ interrupted one's CSV ends with a row marked ``interrupted`` holding the state i
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 EXIT_OK, EXIT_FAILED = 0, 1
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def add_arguments(p: "argparse.ArgumentParser") -> None:
     from .common import add_settings_options, positive_int, text_arg
     p.add_argument("which", nargs="+",
                    help="scenario numbers 1 2 3 4, 'all', 'experiment' (Section VII), a packaged scenario's "
@@ -65,7 +64,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(experiment-*-paper.toml) on the same plant")
 
 
-def build_parser(prog: str = "python -m thrust_nmpc.scenarios") -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m thrust_nmpc.scenarios") -> "argparse.ArgumentParser":
+    import argparse
     p = argparse.ArgumentParser(prog=prog, description="Run scenario closed loops (Section VI: Table V, "
                                                        "Figures 3-6; Section VII in simulation: Figures 7-9).")
     add_arguments(p)
@@ -73,6 +73,7 @@ def build_parser(prog: str = "python -m thrust_nmpc.scenarios") -> argparse.Argu
 
 
 def add_parser(sub) -> None:
+    import argparse
     r = sub.add_parser("run", help="run scenario closed loops (Sections VI-VII)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(r)
@@ -81,13 +82,8 @@ def add_parser(sub) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m thrust_nmpc.scenarios``: the ``run`` command."""
-    from . import interrupted_at_start
-    try:
-        from .common import guarded
-        args = build_parser().parse_args(argv)
-    except KeyboardInterrupt:
-        return interrupted_at_start("scenarios")
-    return guarded(run, args, argv, "scenarios")
+    from .startup import start
+    return start(build_parser, argv, "scenarios", run)
 
 
 # ---------------------------------------------------------------- what runs

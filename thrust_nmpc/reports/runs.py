@@ -96,8 +96,9 @@ def run_one(run: NamedRun, out_file: OutFile, steps: int | None = None, progress
 
 def _row(res: ClosedLoopResult, run: NamedRun) -> dict:
     row = table_v_row(res, run.scenario, run.paper)
-    log.info("  -> %s.csv: convergence %.1f s (paper %s), mean %.1f ms per step%s", run.stem, row["convergence_s"],
-             row["paper_convergence_s"], row["compute_mean_ms"], "" if res.completed else f"; STOPPED: {res.stopped}")
+    log.log(logging.INFO if res.completed else logging.WARNING,    # a stopped run is said even with --quiet
+            "  -> %s.csv: convergence %.1f s (paper %s), mean %.1f ms per step%s", run.stem, row["convergence_s"],
+            row["paper_convergence_s"], row["compute_mean_ms"], "" if res.completed else f"; STOPPED: {res.stopped}")
     return row
 
 

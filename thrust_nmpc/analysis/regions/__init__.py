@@ -55,6 +55,7 @@ _EXPORTS = {
     "inner_ellipsoid_level": ".inner_ellipsoid", "ellipsoid_samples": ".inner_ellipsoid",
     "ellipsoid_campaign": ".inner_ellipsoid", "EllipsoidCheck": ".inner_ellipsoid",
     "ellipsoid_check": ".inner_ellipsoid", "verified_level": ".inner_ellipsoid", "shrunk_level": ".inner_ellipsoid",
+    "SHRINK": ".inner_ellipsoid",
     "region_plant": ".empirical", "FALLBACK_SOLVER": ".empirical", "closed_loop_point": ".empirical",
     "closed_loop_ray": ".empirical", "closed_loop_points": ".empirical", "closed_loop_slice_campaign": ".empirical",
     "closed_loop_ray_campaign": ".empirical", "check_settle": ".empirical",
