@@ -27,7 +27,7 @@ def addr(dask_client):
 
 
 def test_bad_input_is_refused_before_any_task(capsys, tmp_path):
-    assert main(["campaign", "roa", "1", "--slice", "y,speed", "--out", "unused"]) == 2
+    assert main(["campaign", "roa", "1", "--slice", "y,speed", "--out", str(tmp_path / "u")]) == 2
     assert "--slice: 'speed' is not a state of the model" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["campaign", "roa", "1", "--grid", "1x5"])
@@ -35,8 +35,8 @@ def test_bad_input_is_refused_before_any_task(capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
         main(["campaign", "montecarlo", "3", "--samples", "0"])
     assert e.value.code == 2
-    assert main(["campaign", "rays", "no_such_scenario", "--out", "unused"]) == 2
-    assert main(["campaign", "rays", "3", "--states", "y,phi", "--out", "unused"]) == 2
+    assert main(["campaign", "rays", "no_such_scenario", "--out", str(tmp_path / "u")]) == 2
+    assert main(["campaign", "rays", "3", "--states", "y,phi", "--out", str(tmp_path / "u")]) == 2
     assert "--states: 'phi' is not a state" in capsys.readouterr().err
     out = tmp_path / "o"
     cases = [
@@ -127,7 +127,7 @@ def test_rays_report_a_verified_level_only_when_its_samples_all_passed(tmp_path,
 
 
 # ---------------------------------------------------------------- schedulers (this machine only)
-def test_scheduler_addresses_where_no_scheduler_answers_fail_fast(capsys):
+def test_scheduler_addresses_where_no_scheduler_answers_fail_fast(capsys, tmp_path):
     import socket
     import threading
     s = socket.socket()
@@ -143,8 +143,10 @@ def test_scheduler_addresses_where_no_scheduler_answers_fail_fast(capsys):
         for address, words in [("notanaddress", "--scheduler: scheduler='notanaddress' is not a scheduler address"),
                                (f"tcp://127.0.0.1:{closed}", "connection refused"),
                                (f"tcp://127.0.0.1:{srv.getsockname()[1]}", "is not a Dask scheduler")]:
-            rc, _, err = cli(capsys, "campaign", "roa", "1", "--grid", "2x2", "--scheduler", address, "--out", "unused")
+            rc, _, err = cli(capsys, "campaign", "roa", "1", "--grid", "2x2", "--scheduler", address, "--out",
+                             tmp_path / "o")
             assert rc == 2 and words in err, (address, err)
+            assert not (tmp_path / "o").exists()                  # refused before any folder is made
     finally:
         for c, _ in conns:
             c.close()

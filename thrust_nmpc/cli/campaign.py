@@ -308,17 +308,17 @@ def _prepare(args, *checks):
 
 def _check_common(args) -> None:
     """What the arguments must satisfy before anything is loaded: closed loops and LocalCluster
-    workers that fit in memory, a scheduler address that is one."""
+    workers that fit in memory, a Dask scheduler that answers at ``--scheduler``."""
     if getattr(args, "steps", None) is not None:
         from ..simulation.closed_loop import STEP_BYTES
         check_size("--steps", args.steps, STEP_BYTES, "closed-loop steps")
     if args.workers is not None and args.scheduler is None:
         from ..campaigns.engine import WORKER_BYTES
         check_size("--workers", args.workers, WORKER_BYTES, "worker processes")
-    if args.scheduler is not None:
-        from ..campaigns.engine import check_scheduler_address
+    if args.scheduler is not None:            # before any output folder is made
+        from ..campaigns.engine import probe_scheduler
         try:
-            check_scheduler_address(args.scheduler)
+            probe_scheduler(args.scheduler)
         except ParameterError as exc:
             raise ParameterError(f"--scheduler: {exc}") from None
 
