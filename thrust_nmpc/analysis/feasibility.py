@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checks import integer
 from ..errors import ParameterError
 from ..model.dynamics import acceleration_array
 from ..nmpc.problem import NMPCProblem, check_measurement
@@ -52,9 +53,7 @@ VERDICTS = ("feasible", "infeasible", "unknown")
 
 
 def _check_N(name: str, N) -> int:
-    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-        raise ParameterError(f"{name}={N!r} must be an integer >= 1")
-    return int(N)
+    return integer(name, N, low=1)
 
 
 def minimal_feasible_horizon(scenario: Scenario, N_max: int = 50, solver: str = "cyipopt",

@@ -31,6 +31,8 @@ import numpy as np
 
 from ..certificates.design import certify
 from ..certificates.horizon import HorizonCertificate
+from ..checks import integer
+from ..checks import seed as check_seed
 from ..errors import ParameterError, SolveError
 from ..model.costs import quadratic_form, stage_cost
 from ..model.dynamics import step
@@ -117,9 +119,10 @@ def validate_horizon_certificate(cert: HorizonCertificate, n_states: int = 12, s
                                  solver_options: dict | None = None, starts: int = 4) -> ValidationReport:
     """Sample ``n_states`` states (half on the border V_N = c_ℓ) and check the certificate with the
     multistart values over ``starts`` perturbed starts (module doc; 0: single solves)."""
-    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 0:
-        raise ParameterError(f"starts={starts!r} must be an integer >= 0")
-    vals = _Values(cert, solver, solver_options, int(starts))
+    starts = integer("starts", starts, low=0)
+    n_states = integer("n_states", n_states, low=0)
+    seed = check_seed("seed", seed)
+    vals = _Values(cert, solver, solver_options, starts)
     spec, N, level = vals.spec, cert.N, cert.sublevel
     Q, R, ue = spec.Q, spec.R, spec.vehicle.u_e
     L = np.linalg.cholesky(Q)
