@@ -10,6 +10,7 @@ from clitools import ROOT
 
 spec = importlib.util.spec_from_file_location("regenerate_results", ROOT / "tools" / "regenerate_results.py")
 regen = importlib.util.module_from_spec(spec)
+sys.modules["regenerate_results"] = regen          # its dataclasses look their module up
 spec.loader.exec_module(regen)
 
 
