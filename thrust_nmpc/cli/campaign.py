@@ -16,8 +16,17 @@ certificate (``--certificate``; when it certifies the horizon), ``--only`` one o
 (Scenario 4) the empirical region.  Rays span ``--states`` (default the six translational ones).
 Each campaign writes into its own folder under ``--out``: its Parquet parts, ``<name>.parquet``
 and ``<name>.csv`` (every point), and the figure.  A second run with the same ``--out`` resumes
-(finished tasks are not recomputed).  Exit codes: 0 done, 1 some tasks raised (error rows), 2 bad
-input, 130 Ctrl-C (what was computed is kept).
+(finished tasks are not recomputed); ``summary.json`` is strict JSON (null, never NaN).
+
+The closed loops run the file's ``[settings]`` (policy, restarts, delay, ...) in persistent mode;
+the solver is ``--solver``, else the file's, else the fastest converged path of the model;
+``--solver-option`` and ``--on-failure`` override the file's.  Everything is checked before any
+task: the solver and its options, ``--settle`` inside the run (``--steps`` × Δt), sizes against
+memory, and ``--scheduler`` (probed: an address where no Dask scheduler answers within 5 s is exit
+2).  ``rays --ellipsoid-samples`` reports a verified level only when every one of its samples
+passed (``--ellipsoid-rounds``: shrunk and sampled again; ``verified_level`` null if none did).
+Exit codes: 0 done, 1 some tasks raised (error rows), 2 bad input, 130 Ctrl-C (what was computed
+is kept; the LocalCluster's workers leave Ctrl-C to the command).
 """
 
 from __future__ import annotations
