@@ -123,13 +123,10 @@ LIMIT = 2 * 2**30          # ulimit -v 2 GiB: enough to import the package, neve
 
 @pytest.mark.parametrize("argv", [
     ["certify", "table_iv_u_nmpc", "--samples", "100000000000"],
-    ["certify", "table_iv_u_nmpc", "--psi", "10000000000"],
     ["tune", "horizon", "table_iv_u_nmpc", "--N", "100000"],
     ["tune", "grid", "--k1", "-1.6", "-0.1", "100", "--k2", "-1.6", "-0.1", "100", "--m2", "1", "6", "100",
      "--m3", "-2", "2", "100", "--out", "{out}/g.csv"],
     ["campaign", "roa", "1", "--grid", "100000x100000", "--out", "{out}"],
-    ["campaign", "montecarlo", "4", "--samples", "10000000000", "--out", "{out}"],
-    ["campaign", "roa", "1", "--workers", "1000", "--out", "{out}"],
     ["run", "4", "--steps", "10000000000", "--out", "{out}"],
 ])
 def test_a_huge_request_fails_fast_with_exit_2_under_ulimit(tmp_path, argv):

@@ -239,3 +239,40 @@ def test_steps_and_settle_are_checked():
     for bad in [(0.0, 1.0), (0.1, float("nan")), "ab", (1,)]:
         with pytest.raises(ParameterError, match="settle"):
             RunOptions(settle=bad)
+
+
+def test_an_interrupted_run_ends_with_the_state_it_stopped_at(monkeypatch):
+    """Ctrl-C inside step 2 (its solve) or just after step 1's row is written: either way the
+    partial log has steps 0 and 1 and a row k = 2 marked interrupted, holding the state at k = 2
+    (the state of an uninterrupted run there), never a repeated k or empty state columns."""
+    import pytest
+
+    from thrust_nmpc.errors import RunInterrupted
+    from thrust_nmpc.io import load_scenario
+    from thrust_nmpc.nmpc import controller as ctl
+    from thrust_nmpc.simulation import RunOptions, interrupts, run_closed_loop
+    sc = load_scenario("4")[0]
+    ref = run_closed_loop(sc, options=RunOptions(steps=4)).log
+    cols = ["x", "y", "z", "vx", "vy", "vz"]
+    real_step, real_check = ctl.Controller.make_step, interrupts.check
+    for where in ("inside step 2", "after step 1"):
+        calls = {"n": 0}
+
+        def make_step(self, x, psi=0.0):
+            calls["n"] += 1
+            if where == "inside step 2" and calls["n"] == 3:
+                raise KeyboardInterrupt
+            return real_step(self, x, psi)
+
+        def check():
+            if where == "after step 1" and calls["n"] == 2:
+                raise KeyboardInterrupt
+            real_check()
+
+        monkeypatch.setattr(ctl.Controller, "make_step", make_step)
+        monkeypatch.setattr(interrupts, "check", check)
+        with pytest.raises(RunInterrupted) as info:
+            run_closed_loop(sc, options=RunOptions(steps=4))
+        part = info.value.partial.log
+        assert part["k"].tolist() == [0, 1, 2] and part["status"].iloc[-1] == "interrupted", (where, part["k"])
+        np.testing.assert_allclose(part[cols].iloc[-1], ref[cols].iloc[2], atol=1e-12)

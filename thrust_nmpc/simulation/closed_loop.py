@@ -147,14 +147,19 @@ def _row(k: int, dt: float, x_true, applied, info: StepInfo | None, delta: float
     return r
 
 
-def _interrupted_row(k: int, dt: float, plant, delta: float, detailed: bool, extra) -> dict:
-    """The last row of a run stopped by Ctrl-C at step k: the plant's state then (the state the
-    step started from when the interrupt came before the plant advanced), no input, marked
-    ``interrupted``."""
-    try:
-        x = np.array(plant.state, float)
-    except Exception:                          # a plant that cannot say: the state is not known
-        x = np.full(6, np.nan)
+def _interrupted_row(rows: list, k: int, x_start, dt: float, plant, delta: float, detailed: bool, extra) -> dict:
+    """The last row of a run stopped by Ctrl-C: at the step that was under way (k, the state it
+    started from: nothing of it is logged as applied), or, when step k's row was already written,
+    at k + 1 with the plant's state then; no input, marked ``interrupted``."""
+    if len(rows) > k:                          # step k finished: the run stopped before k + 1
+        k += 1
+    if x_start is not None and len(rows) == k:
+        x = np.asarray(x_start, float)
+    else:
+        try:
+            x = np.array(plant.state, float)
+        except Exception:                      # a plant that cannot say: the state is not known
+            x = np.full(6, np.nan)
     try:
         more = extra(k)
     except Exception:
@@ -205,11 +210,11 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
         out["compensated_steps"] = ctrl.settings.delay_steps
         return out
 
-    k, calm, settled = 0, 0, False
+    k, calm, settled, x_step = 0, 0, False, None   # x_step: the state step k started from, until its row is in
     tol, need = (opts.settle[0], max(1, int(round(opts.settle[1] / veh.dt)))) if opts.settle else (0.0, 0)
     try:
         for k in range(steps):
-            x_true = np.array(plant.state, float)
+            x_true = x_step = np.array(plant.state, float)
             if opts.settle:
                 calm = calm + 1 if np.max(np.abs(x_true)) <= tol else 0
                 if calm >= need:                 # converged: the last `need` states are within tol
@@ -225,6 +230,7 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
                 break
             info = ctrl.last
             rows.append(_row(k, veh.dt, x_true, applied, info, d.delta, detailed, extra(k)))
+            x_step = None
             if opts.progress:
                 log.info("[%s] k=%3d t=%5.1fs |p|=%.4f %s it=%d %.1f ms", scenario.name, k, k * veh.dt,
                          np.linalg.norm(x_true[:3]), info.status, info.iterations, info.total_s * 1e3)
@@ -236,7 +242,7 @@ def run_closed_loop(scenario: Scenario, x0=None, options: RunOptions | None = No
             rows.append(_row(k, veh.dt, np.array(plant.state, float), None, None, d.delta, detailed, extra(k)))
     except KeyboardInterrupt:
         interrupts.clear()
-        rows.append(_interrupted_row(k, veh.dt, plant, d.delta, detailed, extra))
+        rows.append(_interrupted_row(rows, k, x_step, veh.dt, plant, d.delta, detailed, extra))
         partial = ClosedLoopResult(scenario.name, scenario.scheme, pd.DataFrame(rows),
                                    f"interrupted at k={k}", ctrl.setup_s, ctrl.backend)
         raise RunInterrupted(f"{scenario.name}: interrupted at k={k}", partial) from None
