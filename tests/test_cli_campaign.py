@@ -112,7 +112,7 @@ def test_rays_report_a_verified_level_only_when_its_samples_all_passed(tmp_path,
     infeasible and one undecided among 10: it is not reported verified; the level reported
     verified (if any) is one whose own samples all passed, smaller than the fitted one."""
     rc, out, err = cli(capsys, "campaign", "rays", "1", "--directions", 5, "--ellipsoid-samples", 10,
-                       "--out", tmp_path, *addr)
+                       "--ellipsoid-rounds", 2, "--out", tmp_path, *addr)
     assert rc == 0, err
     s = strict_json(out)
     first = s["ellipsoid_rounds"][0]

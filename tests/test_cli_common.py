@@ -9,7 +9,7 @@ import sys
 
 import pandas as pd
 import pytest
-from clitools import ROOT, cli, limited_memory, no_figures, run_subprocess, sigint_default  # noqa: F401
+from clitools import ROOT, cli, limited_memory, no_figures, sigint_default  # noqa: F401
 
 from thrust_nmpc.cli import common
 from thrust_nmpc.cli.run import main as scenarios_main
@@ -119,24 +119,41 @@ def test_argument_types_go_through_the_checks():
 
 # ---------------------------------------------------------------- huge requests under a memory limit
 LIMIT = 2 * 2**30          # ulimit -v 2 GiB: enough to import the package, never for the requests below
-
-
-@pytest.mark.parametrize("argv", [
+HUGE = [
     ["certify", "table_iv_u_nmpc", "--samples", "100000000000"],
     ["tune", "horizon", "table_iv_u_nmpc", "--N", "100000"],
     ["tune", "grid", "--k1", "-1.6", "-0.1", "100", "--k2", "-1.6", "-0.1", "100", "--m2", "1", "6", "100",
      "--m3", "-2", "2", "100", "--out", "{out}/g.csv"],
     ["campaign", "roa", "1", "--grid", "100000x100000", "--out", "{out}"],
     ["run", "4", "--steps", "10000000000", "--out", "{out}"],
-])
-def test_a_huge_request_fails_fast_with_exit_2_under_ulimit(tmp_path, argv):
-    """Under ``ulimit -v`` (an address-space limit) the request is refused with exit 2 and a message
-    naming the memory it would need — never a MemoryError traceback, never the kernel's kill."""
-    argv = [a.format(out=tmp_path / "o") for a in argv]
-    r = run_subprocess(*argv, preexec_fn=limited_memory(LIMIT), timeout=300)
-    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
-    assert "would need about" in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
-    assert "ask for fewer" in r.stderr
+]
+UNDER_LIMIT = """
+import contextlib, io, json, sys
+from thrust_nmpc.cli import main
+out = []
+for argv in json.loads(sys.argv[1]):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            rc = main(argv)
+        except SystemExit as exc:
+            rc = exc.code
+    out.append([rc, err.getvalue()])
+print(json.dumps(out))
+"""
+
+
+def test_a_huge_request_fails_fast_with_exit_2_under_ulimit(tmp_path):
+    """Under ``ulimit -v`` (an address-space limit) each request is refused with exit 2 and a
+    message naming the memory it would need — never a MemoryError traceback, never the kernel's
+    kill (one process runs the five commands: the limit holds for all of them)."""
+    argvs = [[a.format(out=tmp_path / "o") for a in argv] for argv in HUGE]
+    r = subprocess.run([sys.executable, "-c", UNDER_LIMIT, json.dumps(argvs)], capture_output=True, text=True,
+                       timeout=300, preexec_fn=limited_memory(LIMIT), cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for argv, (rc, err) in zip(HUGE, json.loads(r.stdout)):
+        assert rc == 2, (argv, err[-2000:])
+        assert "would need about" in err and "ask for fewer" in err and "Traceback" not in err, (argv, err[-2000:])
 
 
 # ---------------------------------------------------------------- Ctrl-C while the command starts

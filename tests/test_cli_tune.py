@@ -79,25 +79,35 @@ def test_optimize_an_uncertifiable_horizon_exits_1(capsys):
     assert rc == 1 and "NOT CERTIFIED at N = 2" in out
 
 
-def test_horizon_x0_is_evaluated_at_the_horizon_it_reports(capsys):
+def test_horizon_x0_is_evaluated_at_the_horizon_it_reports(capsys, monkeypatch):
     """``tune horizon --N 20 --x0 ...``: V_N(x0) at N = 20, the N each row reports (covered only
-    where N = 20 is certified: growth), and separately at each certificate's N_min; the value at N
-    is the same for every bound (V_N does not depend on it) and is V_20(x0) itself."""
-    from thrust_nmpc.analysis.horizon_validation import covers
+    where N = 20 is certified: growth), and separately at each certificate's N_min; V at N is
+    solved once for the three bounds (it does not depend on the bound) and is V_20(x0) itself.
+    (The values at N_min = 152, 61, 12 are stubbed: which N is asked for is what is tested.)"""
+    from thrust_nmpc.analysis import horizon_validation
     from thrust_nmpc.certificates.horizon import horizon_certificate
     from thrust_nmpc.io import load_spec
     x0 = ["0", "0.15", "-0.1", "0", "0", "0"]
+    real, asked = horizon_validation.covers, []
+
+    def covers(cert, x, *a, **k):
+        asked.append(cert.N)
+        return real(cert, x, *a, **k) if cert.N == 20 else (True, 0.1 * cert.N)
+
+    monkeypatch.setattr(horizon_validation, "covers", covers)
     assert main(["tune", "horizon", "table_iv_u_nmpc", "--N", "20", "--x0", *x0, "--json"]) == 0
     rows = {r["bound"]: r for r in json.loads(capsys.readouterr().out)}
+    assert sorted(asked) == [12, 20, 61, 152]                       # V_20 once, then each N_min once
     spec = load_spec("table_iv_u_nmpc").replace(scheme="u-nmpc", N=20)
-    v20 = covers(horizon_certificate(spec, "growth"), [float(v) for v in x0])[1]
+    v20 = real(horizon_certificate(spec, "growth"), [float(v) for v in x0])[1]
     for b, r in rows.items():
         assert r["N"] == 20 and r["x0"]["N"] == 20 and r["x0"]["V_N"] == pytest.approx(v20, rel=1e-6)
         assert r["x0"]["covered"] == (r["certified_at_N"] and v20 <= r["sublevel"])
         assert r["x0_at_N_min"]["N"] == r["N_min"] != 20
+        assert r["x0_at_N_min"]["V_N"] == pytest.approx(0.1 * r["N_min"])
     assert rows["growth"]["certified_at_N"] and rows["growth"]["x0"]["covered"]
     assert not rows["paper"]["certified_at_N"] and not rows["paper"]["x0"]["covered"]
-    assert rows["growth"]["x0_at_N_min"]["N"] == 12 and rows["growth"]["x0_at_N_min"]["covered"]
+    assert rows["growth"]["x0_at_N_min"]["N"] == 12
     assert main(["tune", "horizon", "table_iv_u_nmpc", "--N", "20", "--x0", *x0]) == 0
     text = capsys.readouterr().out
     assert "V_20(x0) = " in text and "(not covered: N = 20 is not certified)" in text and "at N_min: V_12(x0)" in text

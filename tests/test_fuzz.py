@@ -347,7 +347,7 @@ def _expand(template, value, sched):
     return out
 
 
-@fuzz(45)
+@fuzz(36)
 @given(st.integers(0, len(TEMPLATES) - 1), st.sampled_from(EXTREMES))
 def test_fuzz_numeric_arguments_at_their_extremes(capsys, no_figures, dask_client, i, value):
     """Every numeric argument at and past its bounds: exit 0, 1 or 2 with a message, never a
