@@ -1,7 +1,8 @@
 """The campaign engine (``thrust_nmpc/campaigns/engine.py``) on a real two-worker LocalCluster:
 rows, error rows, resume after Ctrl-C, a killed worker, an existing scheduler by address; a
 scheduler address where no Dask scheduler answers fails fast (malformed, a closed loopback port, a
-loopback server that is not Dask's); a LocalCluster's workers leave Ctrl-C to the command."""
+loopback server that is not Dask's).  (A LocalCluster's workers leave Ctrl-C to the command:
+test_cli_campaign.py, with a real SIGINT to the process group.)"""
 import os
 import signal
 import socket
@@ -171,16 +172,6 @@ def test_a_loopback_server_that_is_not_dask_is_refused_within_the_probe_timeout(
 def test_a_real_scheduler_passes_the_probe(client):
     from thrust_nmpc.campaigns.engine import probe_scheduler
     probe_scheduler(client.scheduler.address)
-
-
-def test_local_cluster_workers_ignore_sigint(tmp_path):
-    """The workers of a LocalCluster the engine starts ignore SIGINT (their preload): a Ctrl-C,
-    which a terminal sends to the whole process group, is the command's to handle."""
-    from thrust_nmpc.campaigns.engine import connect
-    with connect(workers=1) as c:
-        (status,) = c.run(lambda: open(f"/proc/{os.getpid()}/status").read()).values()
-    ignored = int(next(ln for ln in status.splitlines() if ln.startswith("SigIgn:")).split()[1], 16)
-    assert ignored & (1 << (signal.SIGINT - 1))
 
 
 def test_workers_that_would_not_fit_in_memory_are_refused():

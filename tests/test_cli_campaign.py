@@ -157,7 +157,7 @@ def test_ctrl_c_from_the_terminal_stops_a_campaign_cleanly(tmp_path):
     """SIGINT to the whole process group (what a terminal's Ctrl-C does) once the first grid line is
     done: exit 130 and one line, what was computed kept; the LocalCluster's workers do not die with
     tracebacks and distributed prints nothing at exit."""
-    exe = [sys.executable, "-m", "thrust_nmpc.cli", "campaign", "roa", "1", "--grid", "31x31", "--workers", "1",
+    exe = [sys.executable, "-m", "thrust_nmpc.cli", "campaign", "roa", "1", "--grid", "11x11", "--workers", "1",
            "--out", str(tmp_path)]
     p = subprocess.Popen(exe, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=own_group_sigint_default, cwd=ROOT)

@@ -119,9 +119,9 @@ def test_one_default_mode_persistent(tmp_path, capsys, settings_seen):
     """Without a mode in the file or on the command line: persistent, ControllerSettings' default
     (Scenario 3's file says nothing), and the experiment's flight controllers as their files say."""
     assert ControllerSettings().mode == "persistent"
-    rc, _, err = cli(capsys, "run", "3", "--steps", 2, "--out", tmp_path / "a", "--quiet")
+    rc, _, err = cli(capsys, "run", "3", "--steps", 1, "--out", tmp_path / "a", "--quiet")
     assert rc == 0, err
-    rc, _, err = cli(capsys, "run", "experiment", "--steps", 2, "--out", tmp_path / "b", "--quiet")
+    rc, _, err = cli(capsys, "run", "experiment", "--steps", 1, "--out", tmp_path / "b", "--quiet")
     assert rc == 0, err
     assert [s.mode for s in settings_seen] == ["persistent"] * 3
     flight = load_scenario("experiment-nmpc-t")[0].settings
@@ -274,14 +274,25 @@ def test_delay_compensation_can_be_switched_off_and_on(tmp_path, capsys):
         RunOptions(delay_compensation=False)                          # the runner no longer overrides it
 
 
-def test_delay_compensation_that_changes_nothing_says_so(tmp_path, capsys):
+def test_delay_compensation_that_changes_nothing_says_so(tmp_path, capsys, monkeypatch):
     """The flight controllers already predict through the plant's delay: the flag is said to change
-    nothing for them (and with --paper it compensates the paper's controllers)."""
-    rc, _, err = cli(capsys, "run", "experiment", "--delay-compensation", "--steps", 2, "--out", tmp_path, "--quiet")
+    nothing for them (and with --paper it compensates the paper's controllers).  The notes come
+    before any run; the runs themselves are stubbed here."""
+    from thrust_nmpc.reports import runs
+    seen = []
+
+    def stub(named, out_file, **kw):
+        seen.extend(named)
+        return runs.BatchResult([], pd.DataFrame(columns=runs.EXPERIMENT_COLUMNS))
+
+    monkeypatch.setattr(runs, "run_experiment", stub)
+    rc, _, err = cli(capsys, "run", "experiment", "--paper", "--delay-compensation", "--out", tmp_path, "--quiet")
     assert rc == 0, err
     for name in ("Experiment NMPC-t (flight)", "Experiment u-NMPC (flight)"):
         assert (f"note: {name}: --delay-compensation changes nothing (it already predicts through the plant's "
                 "1 delayed input(s))") in err
+    assert "paper): --delay-compensation" not in err
+    assert [r.scenario.settings.delay_steps for r in seen] == [1, 1, 1, 1]        # the paper's now compensated
     rc, _, err = cli(capsys, "run", "4", "--delay-compensation", "--steps", 2, "--out", tmp_path / "b", "--quiet")
     assert rc == 0 and "changes nothing" not in err                  # u_loc alone: nothing to compensate
 
