@@ -146,6 +146,8 @@ def test_an_unknown_solver_on_the_command_line_is_one_line(tmp_path, capsys):
     assert rc == 2 and "runs in persistent mode only (--mode persistent" in err
     rc, _, err = cli(capsys, "run", "3", "--out", tmp_path, "--solver", "nope_solver")
     assert rc == 2 and "nope_solver" in err
+    rc, _, err = cli(capsys, "run", "4", "--out", tmp_path, "--solver", "nosuch")      # u_loc: still checked
+    assert rc == 2 and "--solver: solver='nosuch' is unknown" in err
 
 
 def test_options_that_mean_nothing_are_refused(tmp_path, capsys):

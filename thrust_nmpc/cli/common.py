@@ -192,13 +192,20 @@ def check_settings(sc, given: dict, source: str) -> None:
     """The controller settings of a run checked before the first run: the solver name for its
     mode (:func:`thrust_nmpc.nmpc.registry.check_solver`) and its options
     (:func:`thrust_nmpc.nmpc.backends.options.validated_options`); the message says where the
-    bad value came from (the command line's option or the file's ``[settings]``)."""
-    if sc.settings.law == "local":
-        return
+    bad value came from (the command line's option or the file's ``[settings]``).  u_loc alone
+    solves nothing, but a solver named on the command line is still checked (never accepted
+    unread)."""
     from ..errors import SolveError
     from ..nmpc.backends.options import validated_options
     from ..nmpc.registry import check_solver
     st = sc.settings
+    if st.law == "local":
+        if "solver" in given:
+            try:
+                check_solver(given["solver"], given.get("mode", "persistent"))
+            except (ParameterError, SolveError) as exc:
+                raise type(exc)(f"--solver: {exc}") from None
+        return
 
     def where(*fields) -> str:
         opts = [OPTION_OF[f] for f in fields if f in given]
