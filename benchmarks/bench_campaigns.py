@@ -20,7 +20,7 @@ def campaigns(loops: int, lines: int):
     from thrust_nmpc.analysis.regions import SliceGrid, closed_loop_point, feasibility_line
     from thrust_nmpc.campaigns.engine import Campaign, Task
     from thrust_nmpc.campaigns.probes import sleep_task
-    from thrust_nmpc.io.scenarios import load_scenario
+    from thrust_nmpc.io.scenario_files import load_scenario
     from thrust_nmpc.nmpc.problem import NMPCProblem
     p1 = NMPCProblem(load_scenario("1")[0].design)
     g = SliceGrid.around(p1.model.state_names, ("y", "vy"), (25, lines))

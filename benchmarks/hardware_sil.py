@@ -42,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 from thrust_nmpc.crazyflie.config import load_crazyflie_config  # noqa: E402
 from thrust_nmpc.crazyflie.sim_link import LinkQuality, SimulatedLink  # noqa: E402
 from thrust_nmpc.crazyflie.simulator import SimParams  # noqa: E402
-from thrust_nmpc.io.scenarios import load_scenario, scenario_path  # noqa: E402
+from thrust_nmpc.io.scenario_files import load_scenario, scenario_path  # noqa: E402
 from thrust_nmpc.realtime.clock import Clock, SimulationClock, WallClock  # noqa: E402
 from thrust_nmpc.simulation.closed_loop import run_closed_loop  # noqa: E402
 from thrust_nmpc.simulation.metrics import convergence_time as _convergence, residual_amplitude as _residual  # noqa: E402

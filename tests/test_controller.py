@@ -195,7 +195,7 @@ def test_from_file_reads_through_the_registered_reader(tmp_path):
     import ast
     import inspect
 
-    from thrust_nmpc.io.scenarios import load_controller_config
+    from thrust_nmpc.io.scenario_files import load_controller_config
     from thrust_nmpc.nmpc import controller, controller_files
     tree = ast.parse(inspect.getsource(controller))
     imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]

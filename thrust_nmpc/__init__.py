@@ -27,7 +27,7 @@ _EXPORTS = {
     "audit_design": ".certificates.audit", "horizon_certificate": ".certificates.horizon",
     "FlightSpec": ".certificates.flight", "FlightDesign": ".certificates.flight", "certify_flight": ".certificates.flight",
     "InnerLoop": ".model.inner_loop",
-    "load_spec": ".io.designs", "load_vehicle": ".io.designs", "load_scenario": ".io.scenarios",
+    "load_spec": ".io.designs", "load_vehicle": ".io.designs", "load_scenario": ".io.scenario_files",
     "Scenario": ".simulation.scenario", "Plant": ".simulation.plant", "PlantSettings": ".simulation.plant",
     "RunOptions": ".simulation.closed_loop", "ClosedLoopResult": ".simulation.closed_loop",
     "run_closed_loop": ".simulation.closed_loop",
@@ -42,7 +42,7 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 def _read_controller_file(path):
     """The io layer's reader of scenario and design files, for ``Controller.from_file``
     (:mod:`.nmpc.controller_files`: the NMPC layer does not import the io layer)."""
-    from .io.scenarios import load_controller_config
+    from .io.scenario_files import load_controller_config
     return load_controller_config(path)
 
 

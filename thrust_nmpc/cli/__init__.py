@@ -7,18 +7,23 @@ LOG.csv`` (the inner loop's time constants and gains from a log), ``campaign roa
 (regions of attraction and Monte-Carlo campaigns on Dask), ``fly SCENARIO --uri URI|--sim rotorpy``
 (fly a controller on a Crazyflie from this computer, or on the simulated one).
 Exit codes: 0 success, 1 a certificate or run failed, 2 bad input, 130 interrupted.
+
+Importing this package loads nothing but :mod:`sys` and :mod:`.startup`: the subcommands (and
+numpy, pandas, Pyomo behind them) are imported inside :func:`main`, where a Ctrl-C during those
+imports is the same one-line exit 130 as a Ctrl-C during the work.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 
-from . import campaign, certify, fly, identify, run, tune
-from .common import guarded
+from .startup import start
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    import argparse
+
+    from . import campaign, certify, fly, identify, run, tune
     p = argparse.ArgumentParser(prog="thrust-nmpc", description="Certify NMPC designs (Propositions 1-4), tune "
                                 "u-NMPC horizon certificates (Section V) and run the scenarios (Sections VI-VII) "
                                 "of Nguyen, Prodan and Lefèvre.")
@@ -33,8 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return guarded(args.func, args, argv, "thrust-nmpc")
+    return start(build_parser, argv, "thrust-nmpc")
 
 
 if __name__ == "__main__":

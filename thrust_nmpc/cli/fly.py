@@ -129,7 +129,7 @@ def check_uri(uri: str) -> str:
 
 
 def _scenario(args):
-    from ..io.scenarios import load_scenario, scenario_path
+    from ..io.scenario_files import load_scenario, scenario_path
     path = scenario_path(args.scenario)
     sc, _ = load_scenario(path)
     changes = {}

@@ -2,7 +2,7 @@
 without the NMPC layer depending on the io layer.
 
 The file formats (scenario files, design files, the packaged registry keys) belong to the io layer
-(:func:`thrust_nmpc.io.scenarios.load_controller_config`).  The NMPC layer sits below it, so it does
+(:func:`thrust_nmpc.io.scenario_files.load_controller_config`).  The NMPC layer sits below it, so it does
 not import it: it asks the reader registered here.  The package root (``thrust_nmpc/__init__.py``,
 above every layer and always imported before any of its modules) registers the io layer's reader;
 an application may register another one (a database of designs, say) with :func:`set_reader`.

@@ -492,7 +492,7 @@ class _Flight:
         return FlightResult(self.sc.name, self.sc.controller, pd.DataFrame(list(self.rows)),
                             pd.DataFrame(list(self.sample_rows)),       # a copy: the link's thread may still append
                             list(self.events), summary, outcome, exit_code,
-                            backend=ctrl.backend if ctrl is not None else "", setup_s=ctrl.setup_s if ctrl else 0.0)
+                            backend=ctrl.backend_name if ctrl is not None else "", setup_s=ctrl.setup_s if ctrl else 0.0)
 
 
 PEAK_SPEED = 35 / 16     # max of σ'(s) of the 7th-order smoothstep: peak speed = 2.19 distance / duration
