@@ -40,9 +40,9 @@ def test_bad_input_is_refused_before_any_task(capsys, tmp_path):
     assert "--states: 'phi' is not a state" in capsys.readouterr().err
     out = tmp_path / "o"
     cases = [
-        (["roa", "1", "--solver", "nosuch"], "--solver: solver='nosuch' is unknown"),
-        (["rays", "3", "--solver", "nosuch"], "--solver: solver='nosuch' is unknown"),
-        (["montecarlo", "3", "--solver", "nosuch"], "--solver: solver='nosuch' is unknown"),
+        (["roa", "1", "--solver", "nosuch"], "--solver: solver='nosuch' is not a known solver"),
+        (["rays", "3", "--solver", "nosuch"], "--solver: solver='nosuch' is not a known solver"),
+        (["montecarlo", "3", "--solver", "nosuch"], "--solver: solver='nosuch' is not a known solver"),
         (["roa", "3", "--settle", "100", "--steps", "5"], "--settle 100 s is longer than the closed loops (--steps 5"),
         (["rays", "3", "--settle", "2", "--steps", "10"], "--settle 2 s is longer than the closed loops"),
         (["roa", "1", "--grid", "100000x100000"], "'100000x100000': 10,000,000,000 grid points would need about"),
@@ -70,7 +70,7 @@ def test_bad_input_is_refused_before_any_task(capsys, tmp_path):
 def test_an_unknown_solver_in_the_file_is_refused_and_the_files_solver_runs(tmp_path, capsys, addr):
     bad = scenario_file(tmp_path, "bad.toml", 'base = "scenario1.toml"\n[settings]\nsolver = "nosuch"\n')
     rc, _, err = cli(capsys, "campaign", "roa", bad, "--grid", "2x2", "--out", tmp_path / "b", *addr)
-    assert rc == 2 and f"{bad} [settings]: solver='nosuch' is unknown" in err
+    assert rc == 2 and f"{bad} [settings]: solver='nosuch' is not a known solver" in err
     mine = scenario_file(tmp_path, "mine.toml", 'base = "scenario1.toml"\n[settings]\nsolver = "casadi_ipopt"\n'
                                                 'mode = "rebuild"\n')
     rc, out, err = cli(capsys, "campaign", "roa", mine, "--grid", "2x2", "--out", tmp_path / "m", *addr)

@@ -132,7 +132,7 @@ def test_an_unknown_solver_in_the_file_is_refused_before_any_run(tmp_path, capsy
     bad = scenario_file(tmp_path, "bad.toml", 'base = "scenario3.toml"\n[settings]\nsolver = "nosuch"\n')
     out = tmp_path / "o"
     rc, _, err = cli(capsys, "run", "4", bad, "--out", out, "--steps", 2)
-    assert rc == 2 and f"{bad} [settings]: solver='nosuch' is unknown" in err, err
+    assert rc == 2 and f"{bad} [settings]: solver='nosuch' is not a known solver" in err, err
     assert "running" not in err and not out.exists()               # not even Scenario 4 ran
 
 
@@ -140,14 +140,15 @@ def test_an_unknown_solver_on_the_command_line_is_one_line(tmp_path, capsys):
     """No Pyomo warning, no traceback: the name is refused before Pyomo is asked to build it."""
     for argv in (["run", "1", "--solver", "nosuch"], ["run", "3", "--mode", "rebuild", "--solver", "nosuch"]):
         rc, _, err = cli(capsys, *argv, "--out", tmp_path, "--steps", 2)
-        assert rc == 2 and "solver='nosuch' is unknown" in err and "error: --solver" in err, err
+        assert rc == 2 and "solver='nosuch' is not a known solver" in err and "error: --solver" in err, err
         assert "Failed to create solver" not in err and "running" not in err
     rc, _, err = cli(capsys, "run", "1", "--mode", "rebuild", "--solver", "casadi_sqp_rti", "--out", tmp_path)
-    assert rc == 2 and "runs in persistent mode only (--mode persistent" in err
+    assert rc == 2 and "runs in persistent mode only" in err and "use mode = \"persistent\" (--mode persistent)" in err
+    assert "install" not in err
     rc, _, err = cli(capsys, "run", "3", "--out", tmp_path, "--solver", "nope_solver")
     assert rc == 2 and "nope_solver" in err
     rc, _, err = cli(capsys, "run", "4", "--out", tmp_path, "--solver", "nosuch")      # u_loc: still checked
-    assert rc == 2 and "--solver: solver='nosuch' is unknown" in err
+    assert rc == 2 and "--solver: solver='nosuch' is not a known solver" in err
 
 
 def test_options_that_mean_nothing_are_refused(tmp_path, capsys):
