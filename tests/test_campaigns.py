@@ -114,10 +114,10 @@ def test_montecarlo_and_sweep_points_as_tasks(client, tmp_path):
     row = res.table.iloc[2]
     assert row["converged"] == direct["converged"] and row["psi"] == pytest.approx(direct["psi"])
     assert res.table["inputs_in_U"].all()
-    camp = sweep_campaign([sc4], steps=40, grid={"attitude_tau": [0.0, 0.05]})
-    assert camp.keys == ["Scenario 4/attitude_tau/0.0", "Scenario 4/attitude_tau/0.05"]
+    camp = sweep_campaign([sc4], steps=40, grid={"tau_roll_pitch": [0.0, 0.05]})
+    assert camp.keys == ["Scenario 4/tau_roll_pitch/0.0", "Scenario 4/tau_roll_pitch/0.05"]
     sw = run_campaign(camp, tmp_path / "sweep", client=client)
     from thrust_nmpc.simulation.robustness import sweep_point, sweep_points
-    axis, v, ps, comp = sweep_points({"attitude_tau": [0.05]})[0]
+    axis, v, ps, comp = sweep_points({"tau_roll_pitch": [0.05]})[0]
     assert sw.complete and sw.table["amplitude_m"].iloc[1] == pytest.approx(
         sweep_point(sc4, axis, v, ps, comp, 40)["amplitude_m"])

@@ -44,8 +44,8 @@ def test_experiment_files(exp):
     from thrust_nmpc.certificates.flight import FlightDesign
     for key in KEYS:
         p = exp[key].plant
-        assert (p.delay_steps, p.attitude_tau, p.thrust_tau, p.thrust_gain, p.yaw_model) == (
-            1, 0.13, 0.1, 0.97, "random_walk")
+        assert (p.delay_steps, p.taus, p.tau_thrust, p.gain_thrust, p.yaw_model) == (
+            1, (0.13, 0.13), 0.1, 0.97, "random_walk")
     for key in ("experiment-nmpc-t", "experiment-u-nmpc"):
         s = exp[key]
         assert isinstance(s.design, FlightDesign) and s.design.spec.offset_free
@@ -61,7 +61,7 @@ def test_experiment_files(exp):
 def test_delay_and_lag_stabilized_with_compensation(exp, key):
     """Documented range: one-step delay with compensation and a 0.05 s attitude lag."""
     sc = exp[key].with_settings(delay_steps=1)
-    r = run_closed_loop(sc, options=RunOptions(plant=PlantSettings(attitude_tau=0.05, delay_steps=1), steps=100))
+    r = run_closed_loop(sc, options=RunOptions(plant=PlantSettings(tau_roll=0.05, tau_pitch=0.05, delay_steps=1), steps=100))
     a = assess(r, sc.design.spec.vehicle)
     assert a["stabilized"] and a["inputs_in_U"]
     assert np.linalg.norm(r.states[-1, :3]) < 0.01
@@ -82,7 +82,7 @@ def test_nmpc_t_with_lag_and_uncompensated_delay_loses_feasibility(exp):
     """Attitude lag 0.05 s + one-step delay, no compensation: the NMPC-t problem (N_T = 5) becomes
     infeasible at k = 6; the run stops and keeps its log; the ``shift`` policy bridges the step."""
     sc = exp["experiment-nmpc-t-paper"]
-    ps = PlantSettings(attitude_tau=0.05, delay_steps=1)
+    ps = PlantSettings(tau_roll=0.05, tau_pitch=0.05, delay_steps=1)
     r = run_closed_loop(sc, options=RunOptions(plant=ps, steps=100))
     assert not r.completed and "solve failed at step 6" in r.stopped and len(r.log) == 7
     r2 = run_closed_loop(sc.with_settings(on_failure="shift"), options=RunOptions(plant=ps, steps=100))
@@ -124,7 +124,7 @@ def test_plant_lags_gains_and_wind_match_the_inner_loop_model(vehicle):
                      gain_thrust=0.97, substeps=8)
     lay = Layout(thrust=True, disturbance=True)
     disc = Discretisation.of(loop, vehicle.dt, lay)
-    ps = PlantSettings(attitude_tau=(0.12, 0.16), attitude_gain=(0.92, 1.05), thrust_tau=0.08, thrust_gain=0.97,
+    ps = PlantSettings(tau_roll=0.12, tau_pitch=0.16, gain_roll=0.92, gain_pitch=1.05, tau_thrust=0.08, gain_thrust=0.97,
                        disturbance=(0.3, -0.2, 0.1), yaw0=0.7)
     rng = np.random.default_rng(3)
     pl = SimulatedPlant(vehicle, ps, steps=3)
@@ -139,7 +139,7 @@ def test_plant_lags_gains_and_wind_match_the_inner_loop_model(vehicle):
 
 
 def test_plant_measures_the_attitude_when_asked(vehicle):
-    pl = SimulatedPlant(vehicle, PlantSettings(attitude_tau=0.1, measure_attitude=True), steps=2)
+    pl = SimulatedPlant(vehicle, PlantSettings(tau_roll=0.1, tau_pitch=0.1, measure_attitude=True), steps=2)
     pl.reset(np.zeros(6))
     pl.advance(0, [9.81, 0.1, -0.05])
     x, _ = pl.measure(1)
@@ -148,24 +148,24 @@ def test_plant_measures_the_attitude_when_asked(vehicle):
 
 
 def test_plant_settings_errors():
-    with pytest.raises(ParameterError, match="attitude_tau=-1"):
-        PlantSettings(attitude_tau=-1)
+    with pytest.raises(ParameterError, match="tau_roll=-1"):
+        PlantSettings(tau_roll=-1)
     with pytest.raises(ParameterError, match="delay_steps=1.5"):
         PlantSettings(delay_steps=1.5)
     with pytest.raises(ParameterError, match="yaw_model='spin'"):
         PlantSettings(yaw_model="spin")
-    with pytest.raises(ParameterError, match="attitude_gain"):
-        PlantSettings(attitude_gain=(1.0, 0.0))
-    with pytest.raises(ParameterError, match="thrust_tau=-0.1"):
-        PlantSettings(thrust_tau=-0.1)
+    with pytest.raises(ParameterError, match="gain_pitch"):
+        PlantSettings(gain_pitch=0.0)
+    with pytest.raises(ParameterError, match="tau_thrust=-0.1"):
+        PlantSettings(tau_thrust=-0.1)
     with pytest.raises(ParameterError, match="disturbance="):
         PlantSettings(disturbance=(0.1, 0.2))
 
 
 def test_robustness_sweep_small_grid(exp):
-    pts, summ = robustness_sweep(exp["experiment-nmpc-t-paper"], grid={"attitude_tau": [0.0, 0.1, 0.3], "delay_steps": [0, 1]})
+    pts, summ = robustness_sweep(exp["experiment-nmpc-t-paper"], grid={"tau_roll_pitch": [0.0, 0.1, 0.3], "delay_steps": [0, 1]})
     s = summ.set_index("axis")["largest_stabilized"]
-    assert s["attitude_tau"] == 0.1 and s["delay_steps"] == 0 and s["delay_steps (compensated)"] == 1
+    assert s["tau_roll_pitch"] == 0.1 and s["delay_steps"] == 0 and s["delay_steps (compensated)"] == 1
     assert (pts["inputs_in_U"]).all()
 
 

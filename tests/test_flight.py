@@ -266,7 +266,7 @@ def test_controller_from_file_is_the_flight_controller(designs):
 
 # ---------------------------------------------------------------- short closed loops
 def _run(sc, steps, **plant):
-    base = dict(attitude_tau=0.13, thrust_tau=0.1, delay_steps=1)
+    base = dict(tau_roll=0.13, tau_pitch=0.13, tau_thrust=0.1, delay_steps=1)
     return run_closed_loop(sc, options=RunOptions(steps=steps, plant=PlantSettings(**{**base, **plant})))
 
 
@@ -275,7 +275,7 @@ def test_flight_controllers_converge_with_lag_mismatch_and_delay(designs, key, t
     """The controller keeps the file's τ = 0.13 s; the plant's lag is 0.08 or 0.2 s; one-step delay:
     converges (5 % of ‖p(0)‖ within 2.5 s and stays), no limit cycle, inputs in U (4)."""
     sc = designs[key]
-    r = _run(sc, 40, attitude_tau=tau)
+    r = _run(sc, 40, tau_roll=tau, tau_pitch=tau)
     assert r.completed, r.stopped
     p = np.linalg.norm(r.states[:, :3], axis=1)
     assert np.all(p[25:] <= 0.05 * p[0]) and p[-1] < 2e-3
@@ -287,7 +287,7 @@ def test_offset_free_removes_the_offset(designs, disturbance):
     """A 3 % thrust-coefficient error, or a constant 0.3 m/s² lateral acceleration: no steady
     offset with offset-free control; the same design without it keeps one."""
     sc = designs["experiment-nmpc-t"]
-    mismatch = dict(thrust_gain=0.97) if disturbance == "thrust" else dict(disturbance=(0.0, 0.3, 0.0))
+    mismatch = dict(gain_thrust=0.97) if disturbance == "thrust" else dict(disturbance=(0.0, 0.3, 0.0))
     r = _run(sc, 60, **mismatch)
     assert r.completed and np.linalg.norm(r.states[-5:, :3], axis=1).max() < 2e-3
     off = sc.replace(design=certify_flight(sc.design.spec.replace(offset_free=False)))

@@ -76,7 +76,7 @@ PLAUSIBLE = {
     "on_failure": st.sampled_from(["raise", "local", "shift"]), "input_tolerance": f(0, 1e-6),
     "horizon": st.integers(1, 6), "restarts": st.integers(0, 3),
     # [plant]; [state_constraints]
-    "attitude_tau": f(0, 0.3), "thrust_gain": f(0.5, 1.5), "delay_steps": st.integers(0, 2),
+    "tau_roll": f(0, 0.3), "gain_thrust": f(0.5, 1.5), "delay_steps": st.integers(0, 2),
     "yaw_model": st.sampled_from(["constant", "random_walk", "sinusoid"]), "yaw_rate_std": f(0, 0.1),
     "noise_std": st.lists(f(0, 0.02), min_size=3, max_size=3), "seed": st.integers(0, 5),
     "lower": st.lists(st.one_of(f(-10, -0.01), st.just(-math.inf)), min_size=6, max_size=6),
@@ -161,7 +161,7 @@ SCENARIO = {"name": "fuzz", "controller": "u-nmpc", "x0": [0.0, 0.15, -0.1, 0.0,
 NESTED = {"design": sorted(DESIGN_KEYS) + ["base"],
           "settings": ["law", "solver", "mode", "solver_options", "on_failure", "input_tolerance", "delay_steps",
                        "horizon", "restarts", "foo"],
-          "plant": ["attitude_tau", "thrust_gain", "delay_steps", "yaw_model", "yaw_rate_std", "noise_std", "seed",
+          "plant": ["tau_roll", "gain_thrust", "delay_steps", "yaw_model", "yaw_rate_std", "noise_std", "seed",
                     "foo"],
           "state_constraints": ["lower", "upper", "foo"],
           "paper": ["convergence_s", "compute_mean_ms", "foo"]}
@@ -282,7 +282,7 @@ def test_fuzz_degenerate_gains(a, b, m):
     ({"plant": {"seed": -1}}, "seed=-1 must be an integer >= 0"),
     ({"plant": {"noise_std": "abc"}}, "[plant]"),
     ({"plant": {"noise_std": [0.1, 0.2]}}, "[plant]"),
-    ({"plant": {"rtol": 0}}, "rtol=0 must be > 0"),
+    ({"plant": {"rtol": 0}}, "[plant]: rtol=0.0 must be a number > 0"),
     ({"plant": {"yaw_model": "local"}}, "[plant]: yaw_model='local' is not one of"),
 ])
 def test_fuzz_findings(capsys, no_figures, extra, words):

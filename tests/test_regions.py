@@ -195,7 +195,7 @@ def test_region_plant_is_the_prediction_model(flight):
     sc = flight.scenario_u
     L = sc.design.spec.loop
     p = R.region_plant(sc, 0.2)
-    assert p.taus == (L.tau_roll, L.tau_pitch) and p.thrust_tau == L.tau_thrust and p.thrust_gain == L.gain_thrust
+    assert p.taus == (L.tau_roll, L.tau_pitch) and p.tau_thrust == L.tau_thrust and p.gain_thrust == L.gain_thrust
     assert p.delay_steps == sc.settings.delay_steps == 1 and p.yaw0 == 0.2 and p.noise_std == (0.0, 0.0, 0.0)
 
 

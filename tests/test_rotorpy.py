@@ -74,7 +74,7 @@ def test_small_attitude_moves_the_vehicle_as_model_1_says(vehicle, psi, u_att):
     e = math.radians(3.0)
     u = np.array([vehicle.g / math.cos(e), e * u_att[0], e * u_att[1]])
     rp = _plant(vehicle, yaw0=psi)
-    sim = SimulatedPlant(vehicle, PlantSettings(yaw0=psi, attitude_tau=0.15), steps=3)
+    sim = SimulatedPlant(vehicle, PlantSettings(yaw0=psi, tau_roll=0.15, tau_pitch=0.15), steps=3)
     rp.reset(np.zeros(6))
     sim.reset(np.zeros(6))
     for k in range(2):
@@ -89,7 +89,7 @@ def test_small_attitude_moves_the_vehicle_as_model_1_says(vehicle, psi, u_att):
 
 # ---------------------------------------------------------------- the plant protocol
 def test_delay_queue_and_thrust_gain(vehicle):
-    pl = _plant(vehicle, rate=100.0, delay_steps=1, thrust_gain=0.97)
+    pl = _plant(vehicle, rate=100.0, delay_steps=1, gain_thrust=0.97)
     pl.reset(np.zeros(6))
     u1, u2 = np.array([10.0, 0.01, 0.0]), np.array([9.5, 0.0, 0.01])
     np.testing.assert_allclose(pl.advance(0, u1), vehicle.u_e)      # hover until the first input arrives
@@ -144,8 +144,8 @@ def test_plant_is_picklable_mid_run(vehicle):
 
 
 def test_settings_rotorpy_does_not_simulate_are_errors(vehicle):
-    with pytest.raises(ParameterError, match="attitude_tau=0.1 is not simulated by rotorpy"):
-        RotorpyPlant(vehicle, PlantSettings(kind="rotorpy", attitude_tau=0.1))
+    with pytest.raises(ParameterError, match="tau_roll=0.1 is not simulated by rotorpy"):
+        RotorpyPlant(vehicle, PlantSettings(kind="rotorpy", tau_roll=0.1))
     with pytest.raises(ParameterError, match="yaw_model"):
         RotorpyPlant(vehicle, PlantSettings(kind="rotorpy", yaw_model="sinusoid"))
     with pytest.raises(ParameterError, match="whole number of inner steps"):
@@ -161,7 +161,7 @@ def test_plant_of_kind_keeps_conditions_and_drops_emulation():
     sc = load_scenario(scenario_path("experiment-u-nmpc"))[0]
     r = plant_of_kind(sc.plant, "rotorpy")
     assert r.kind == "rotorpy" and r.delay_steps == 1 and r.noise_std == sc.plant.noise_std and r.seed == 1
-    assert r.attitude_tau == 0 and r.thrust_gain == 1 and r.yaw_model == "constant"
+    assert r.taus == (0, 0) and r.gain_thrust == 1 and r.yaw_model == "constant"
     assert plant_of_kind(r, "rotorpy") is r
     assert plant_of_kind(sc.plant, "model") is None
     assert plant_of_kind(None, "simulated") == PlantSettings()
@@ -196,3 +196,77 @@ def test_cli_plant_rotorpy_and_missing_rotorpy(tmp_path, capsys, monkeypatch):
     assert rc == 2
     err = capsys.readouterr().err
     assert "needs the optional package rotorpy" in err and "pip install 'thrust_nmpc[rotorpy]'" in err
+
+
+# ---------------------------------------------------------------- the fast integration (module doc)
+@pytest.mark.parametrize("name", ["crazyflie", "crazyfliebrushless"])
+def test_rigid_body_on_scalars_is_rotorpys_equations_and_controller(name):
+    """RigidBody's derivative and rotor-speed command equal rotorpy's ``_s_dot_fn`` and
+    ``get_cmd_motor_speeds`` (clipped) on random states, with and without rotor drag."""
+    from rotorpy.vehicles.multirotor import Multirotor
+    from thrust_nmpc.simulation.rotorpy_plant import RigidBody, vehicle_params
+    rng = np.random.default_rng(5)
+    for aero in (True, False):
+        m = Multirotor(vehicle_params(name), control_abstraction="cmd_ctatt", aero=aero)
+        body = RigidBody(m)
+        for i in range(30):
+            s = np.r_[rng.normal(0, 1, 3), rng.normal(0, 2, 3), 1.1 * rng.normal(0, 1, 4), rng.normal(0, 5, 3),
+                      rng.normal(0, 1, 3), rng.uniform(500, 2500, 4)]
+            cmd = rng.uniform(0, 2500, 4)
+            ref = m._s_dot_fn(0.0, s, cmd)
+            np.testing.assert_allclose(body.derivative(s, cmd), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+            q, thrust = Rotation.random(random_state=i).as_quat(), float(rng.uniform(0, 0.6))
+            want = np.clip(m.get_cmd_motor_speeds(Multirotor._unpack_state(s), {"cmd_thrust": thrust, "cmd_q": q}),
+                           m.rotor_speed_min, m.rotor_speed_max)
+            np.testing.assert_allclose(body.command(s, thrust, Rotation.from_quat(q).as_matrix().tolist()), want,
+                                       rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["crazyflie", "crazyfliebrushless"])
+def test_fast_integration_agrees_with_rotorpys_own_step(vehicle, name):
+    """0.4 s of varied commands (and a wind): the default RK4 path and rotorpy's ``step`` (RK45)
+    agree to 1e-6 m, 1e-5 m/s and 1e-6 rad (benchmarks/bench_rotorpy.py: 8 s, against a tight
+    DOP853 reference)."""
+    rng = np.random.default_rng(2)
+    U = np.c_[rng.uniform(8, 12, 4), rng.uniform(-0.17, 0.17, 4), rng.uniform(-0.17, 0.17, 4)]
+    out = {}
+    for integ in ("rk4", "RK45"):
+        pl = RotorpyPlant(vehicle, PlantSettings(kind="rotorpy", rotorpy_vehicle=name, disturbance=(0.0, 0.3, 0.0)),
+                          integrator=integ)
+        pl.reset([0.0, 0.15, -0.1, 0.0, 0.0, 0.0])
+        for k, u in enumerate(U):
+            pl.advance(k, u)
+        a = pl.attitude()
+        out[integ] = np.r_[pl.state, a["phi"], a["theta"]]
+    d = np.abs(out["rk4"] - out["RK45"])
+    assert d[:3].max() < 1e-6 and d[3:6].max() < 1e-5 and d[6:].max() < 1e-6
+
+
+# ---------------------------------------------------------------- rotorpy variants, measured attitude
+def test_quad_params_overrides_and_the_brushless_vehicle(vehicle):
+    from thrust_nmpc.simulation.rotorpy_plant import attitude_loop_stable, rotorpy_parameters
+    pl = _plant(vehicle, rate=100.0, rotorpy_params={"kp_att": 155.0, "kd_att": 28.5, "tau_m": 0.144})
+    assert (pl.params["kp_att"], pl.params["kd_att"], pl.params["tau_m"]) == (155.0, 28.5, 0.144)
+    assert pl.multirotor.kp_att == 155.0 and pl.multirotor.tau_m == 0.144
+    b = _plant(vehicle, rate=100.0, rotorpy_vehicle="crazyfliebrushless")
+    assert b.params["mass"] == 0.044 and b.T_range[1] > 2 * vehicle.g
+    assert not attitude_loop_stable(rotorpy_parameters("crazyflie", {"kp_att": 620.0, "kd_att": 28.5}))
+    with pytest.raises(ParameterError, match="'kp' is not a numeric parameter.*allowed: .*kp_att"):
+        rotorpy_parameters("crazyflie", {"kp": 1.0})
+    with pytest.raises(ParameterError, match="rotorpy_params.tau_m=0.0 must be a number > 0"):
+        rotorpy_parameters("crazyflie", {"tau_m": 0.0})
+    f_settings = PlantSettings.from_table({"kind": "rotorpy", "rotorpy_vehicle": "crazyfliebrushless",
+                                           "rotorpy_params": {"kd_att": 300.0}})
+    assert f_settings.rotorpy_params == (("kd_att", 300.0),)
+
+
+def test_measured_attitude_is_rotorpys_with_its_own_noise(vehicle):
+    pl = _plant(vehicle, rate=100.0, measure_attitude=True, measure_thrust=True, attitude_noise_std=0.0,
+                noise_std=(0.001, 0.01, 0.0))
+    pl.reset(np.zeros(6))
+    pl.advance(0, [10.0, 0.1, -0.05])
+    x, psi = pl.measure(1)
+    a = pl.attitude()
+    assert x.shape == (9,)
+    np.testing.assert_allclose(x[6:], [a["phi"], a["theta"], a["T"]], atol=1e-15)
+    assert 0.02 < a["phi"] < 0.1 and -0.05 < a["theta"] < -0.01      # on its way to the set-point

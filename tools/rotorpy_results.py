@@ -94,7 +94,7 @@ def closed_loops(out: Path, steps: int, labels=()) -> str:
         quiet = replace(base, noise_std=(0.0, 0.0, 0.0))
         variants = [("delay 1", quiet), ("no delay", replace(quiet, delay_steps=0)),
                     ("delay 1, noise", base), ("no delay, noise", replace(base, delay_steps=0)),
-                    ("no delay, thrust 0.97", replace(quiet, delay_steps=0, thrust_gain=0.97))]
+                    ("no delay, thrust 0.97", replace(quiet, delay_steps=0, gain_thrust=0.97))]
         if key == "experiment-nmpc-t-paper":
             variants.append(("delay 1, on_failure=shift", quiet))
         variants.append(("delay 1, compensated", quiet))

@@ -324,8 +324,7 @@ def region_plant(scenario, psi: float):
     if isinstance(scenario.design, FlightDesign):
         L = scenario.design.spec.loop
         tau_T = L.tau_thrust if scenario.design.spec.layout.thrust else 0.0
-        return PlantSettings(attitude_tau=(L.tau_roll, L.tau_pitch), attitude_gain=(L.gain_roll, L.gain_pitch),
-                             thrust_tau=tau_T, thrust_gain=L.gain_thrust, delay_steps=delay, yaw0=float(psi))
+        return PlantSettings.from_inner_loop(L, tau_thrust=tau_T, delay_steps=delay, yaw0=float(psi))
     return PlantSettings(delay_steps=delay, yaw0=float(psi)) if delay else None
 
 

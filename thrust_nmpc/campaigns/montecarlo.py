@@ -44,8 +44,8 @@ def montecarlo_point(scenario, seed: int, i: int, steps: int) -> dict:
     from ..simulation.plant import PlantSettings
     t0 = time.perf_counter()
     d = draw(scenario.x0, seed, i)
-    plant = PlantSettings(attitude_tau=d["attitude_tau"], thrust_gain=d["thrust_gain"], delay_steps=d["delay_steps"],
-                          yaw0=d["psi"])
+    plant = PlantSettings(tau_roll=d["attitude_tau"], tau_pitch=d["attitude_tau"], gain_thrust=d["thrust_gain"],
+                          delay_steps=d["delay_steps"], yaw0=d["psi"])
     r = run_closed_loop(scenario.replace(x0=d["x0"], psi=d["psi"]), options=RunOptions(steps=steps, plant=plant),
                         controller=cached_controller(scenario))
     a = assess(r, scenario.design.spec.vehicle)

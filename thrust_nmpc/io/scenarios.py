@@ -77,18 +77,7 @@ def _plant(data: dict, path) -> PlantSettings | None:
     table = data["plant"]
     if not isinstance(table, dict):
         raise ParameterError(f"{path}: plant={table!r} must be a table")
-    seed = table.get("seed", 0)                  # checked here too: the plant hands it to numpy
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParameterError(f"{path}[plant]: seed={seed!r} must be an integer >= 0")
-    for key in ("rtol", "atol"):
-        v = table.get(key, 1.0)
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and not v > 0:
-            raise ParameterError(f"{path}[plant]: {key}={v!r} must be > 0 (an integration tolerance)")
-    try:
-        return PlantSettings(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()})
-    except (TypeError, ValueError) as exc:       # e.g. noise_std that is not three numbers
-        msg = str(exc)
-        raise ParameterError(msg if msg.startswith(str(path)) else f"{path}[plant]: {msg}") from None
+    return PlantSettings.from_table(table, f"{path}[plant]")
 
 
 def _constraints(data: dict, path) -> StateConstraints | None:

@@ -12,3 +12,10 @@ def measurement_noise(rng: np.random.Generator, noise_std) -> tuple[np.ndarray, 
     sp, sv, sy = noise_std
     noise = np.r_[rng.normal(0, sp, 3) if sp else np.zeros(3), rng.normal(0, sv, 3) if sv else np.zeros(3)]
     return noise, (float(rng.normal(0, sy)) if sy else 0.0)
+
+
+def attitude_noise(rng: np.random.Generator, std: float, n: int) -> np.ndarray:
+    """``n`` draws of the noise of a measured attitude (or thrust) of standard deviation ``std``
+    (zeros, drawing nothing, when ``std`` is 0).  Plants draw it from a stream of its own, so that
+    the position, velocity and yaw noise do not depend on whether the attitude is measured."""
+    return rng.normal(0.0, std, n) if std else np.zeros(n)

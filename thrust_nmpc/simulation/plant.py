@@ -3,7 +3,8 @@
 **The plant protocol** (:class:`Plant`): any object with
 
 * ``reset(x0)`` — start from the state x0;
-* ``measure(k) -> (x, psi)`` — the measured state and yaw at t = kΔt;
+* ``measure(k) -> (x, psi)`` — the measured state and yaw at t = kΔt (x has 6 entries, or 8 / 9
+  with a measured attitude [φ, θ] and thrust T appended);
 * ``advance(k, u) -> u_applied`` — take the command ``u`` computed at step k and move the vehicle
   to t = (k+1)Δt; return the command it actually received over [kΔt, (k+1)Δt) (a vehicle with an
   input latency receives an earlier one);
@@ -11,37 +12,56 @@
 * optionally ``log_columns(k) -> dict`` (extra columns of the log at step k) and
   ``detailed_log`` (False: no measured/computed columns, as for the nominal model).
 
+**The log convention** (every plant of the package): row k of a closed-loop log holds the true
+state *and* the true inner-loop outputs (``phi_true``, ``theta_true``, ``T_true``) at t_k = kΔt,
+before the command of row k acts, and the command the vehicle received over [t_k, t_{k+1}) —
+the convention of :mod:`thrust_nmpc.analysis.identification` (row k's command acts over
+[t_k, t_{k+1}), row k's measurement is taken at t_k).
+
 Another simulator plugs in by implementing these (``run_closed_loop(scenario, plant=my_plant)``);
 a plant built by the package from data is picklable, so a closed loop can run on a worker.
 
-:class:`NominalPlant` is the model (1) itself.  :class:`SimulatedPlant` is richer, for the
-experimental conditions of Section VII in simulation.  Between samples the continuous translational dynamics behind (1)-(3),
+:class:`NominalPlant` is the model (1) itself.  :class:`SimulatedPlant` is the package's family of
+vehicles for the experimental conditions of Section VII.  Between samples the continuous
+translational dynamics behind (1)-(3),
 
-    ṗ = v,   v̇ = a_ψ(t)(T_a, φ_a, θ_a)      (a_ψ from :func:`thrust_nmpc.dynamics.acceleration`),
+    ṗ = v,   v̇ = a_ψ(t)(T_a, φ_a, θ_a) + d      (a_ψ of (3): :func:`thrust_nmpc.model.dynamics.acceleration`),
 
-are integrated with ``scipy.integrate.solve_ivp``, where
+are integrated with ``scipy.integrate.solve_ivp`` (DOP853, ``rtol``/``atol``), where the true
+vehicle's inner loop — named with the keys of the vehicle files' ``[inner_loop]`` table, the
+prediction model's vocabulary (:mod:`thrust_nmpc.model.inner_loop`) — turns the set-points
+(T_c, φ_c, θ_c) it receives into (T_a, φ_a, θ_a):
 
-* the inner attitude loop tracks the commanded roll and pitch as first-order lags with a gain
-  per axis, τ_φ φ̇_a = k_φ φ_c − φ_a and τ_θ θ̇_a = k_θ θ_c − θ_a (``attitude_tau``, one value or
-  [roll, pitch]; 0 = ideal tracking; ``attitude_gain``, one value or [roll, pitch]);
-* the thrust is T_a = ``thrust_gain`` · T_c (a thrust-coefficient or mass error; 1 = none),
-  reached through a first-order motor lag τ_T Ṫ_a = thrust_gain · T_c − T_a (``thrust_tau``;
-  0 = at once);
+* roll and pitch (``order = 1``): first-order lags τ_φ φ̇_a = k_φ φ_c(t − L_a) − φ_a and the same
+  for θ (``tau_roll``, ``tau_pitch``; 0 = ideal tracking; ``gain_roll``, ``gain_pitch``);
+* roll and pitch (``order = 2``): φ̈_a + 2ζ_φ ω_φ φ̇_a + ω_φ² φ_a = ω_φ² k_φ φ_c(t − L_a), and the same
+  for θ (``zeta_roll``, ``omega_roll`` [rad/s], ``zeta_pitch``, ``omega_pitch``): a loop that rings
+  (ζ < 1) or is over-damped; :func:`second_order_omega` gives the ω_n of a wanted 63 % step time;
+* thrust: τ_T Ṫ_a = k_T T_c(t − L_T) − T_a (``tau_thrust``, the motor lag, 0 = at once;
+  ``gain_thrust`` = produced / commanded: a thrust-coefficient or mass error);
+* dead times L_a = ``delay_attitude``, L_T = ``delay_thrust`` [s] (any value, not only whole
+  samples: the command a channel sees switches at t_k + L; before the first command the vehicle
+  receives hover, u_e);
 * a constant acceleration ``disturbance`` (world frame, m/s²: a steady wind) adds to a_ψ;
 * the yaw ψ(t) is not constant: a seeded random walk sampled at the sampling instants and
   linearly interpolated in between (``yaw_model="random_walk"``, ``yaw_rate_std`` in rad/√s), or
   ψ(t) = ψ0 + A sin(2πt/period) (``"sinusoid"``), or constant;
-* the measurement adds seeded Gaussian noise (``noise_std``: position, velocity, yaw); with
-  ``measure_attitude`` it also returns the inner loop's roll and pitch (with the yaw's noise level);
+* the measurement adds seeded Gaussian noise (``noise_std``: position [m], velocity [m/s], yaw
+  [rad] — exactly three values); with ``measure_attitude`` it appends the vehicle's *true* roll
+  and pitch (φ_a, θ_a: what its attitude estimator reports, not what a prediction model
+  predicts) with their own noise ``attitude_noise_std`` [rad], with ``measure_thrust`` also T_a
+  (``thrust_noise_std``, m/s²); the attitude noise has its own seeded stream, so a run with and
+  one without the measured attitude see the same position, velocity and yaw noise;
 * the input computed from x_k is applied from k + ``delay_steps`` (Section VII-A: one step;
   before the first computed input arrives the vehicle hovers, u = u_e).
 
 ``PlantSettings.kind = "rotorpy"`` selects instead the third-party simulator rotorpy
 (:class:`~thrust_nmpc.simulation.rotorpy_plant.RotorpyPlant`, optional extra ``rotorpy``): a rigid
 body with its own 500 Hz attitude loop and motor dynamics, driven through its thrust-and-attitude
-command; of these settings it honours ``delay_steps``, ``thrust_gain``, ``yaw0`` (the commanded
-yaw), ``noise_std`` and ``seed``.  :func:`plant_of_kind` is the ``--plant model|simulated|rotorpy``
-choice of the command line.
+command; ``rotorpy_vehicle`` and ``rotorpy_params`` (overrides of its ``quad_params``, e.g.
+``kp_att``, ``kd_att``, ``tau_m``) choose the vehicle; of the other settings it honours the
+experimental conditions (:data:`~thrust_nmpc.simulation.rotorpy_plant.HONOURED`).
+:func:`plant_of_kind` is the ``--plant model|simulated|rotorpy`` choice of the command line.
 
 Commands are held constant over a sample.  With every mismatch at zero the integration of the
 first two equations over Δt with constant acceleration is exactly (1) (the paper obtained (1) by
@@ -51,21 +71,30 @@ tolerance (tested).
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
-
+from .. import checks
 from ..errors import ParameterError, SimulationError
 from ..model.dynamics import acceleration, step
 from ..model.vehicle import Vehicle
-from .measurement import measurement_noise
+from .measurement import attitude_noise, measurement_noise
 
 YAW_MODELS = ("constant", "random_walk", "sinusoid")
 PLANT_KINDS = ("simulated", "rotorpy")
+ROTORPY_VEHICLES = ("crazyflie", "crazyfliebrushless")
+#: the inner loop's fields, named as the ``[inner_loop]`` keys of vehicle files
+INNER_LOOP_FIELDS = ("order", "tau_roll", "tau_pitch", "zeta_roll", "zeta_pitch", "omega_roll", "omega_pitch",
+                     "gain_roll", "gain_pitch", "tau_thrust", "gain_thrust", "delay_attitude", "delay_thrust")
+#: keys of earlier versions -> the keys that replaced them (an old key is an error naming them)
+RENAMED = {"attitude_tau": ("tau_roll", "tau_pitch"), "attitude_gain": ("gain_roll", "gain_pitch"),
+           "thrust_tau": ("tau_thrust",), "thrust_gain": ("gain_thrust",)}
 
 
 @runtime_checkable
@@ -81,26 +110,64 @@ class Plant(Protocol):
     def advance(self, k: int, u_command) -> np.ndarray: ...
 
 
+def renamed_key_message(key: str) -> str:
+    """What to say about a key of an earlier version (:data:`RENAMED`)."""
+    new = RENAMED[key]
+    return (f"{key} is no longer a plant setting: the plant's inner loop uses the keys of the vehicle files' "
+            f"[inner_loop] table; write {' and '.join(new)} instead"
+            + (" (one value each, roll and pitch)" if len(new) == 2 else ""))
+
+
+def _refuse_renamed(cls):
+    """Wrap the dataclass' ``__init__`` so that an old keyword (:data:`RENAMED`) is a
+    ParameterError naming its replacement, not a bare TypeError."""
+    init = cls.__init__
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        old = [k for k in kwargs if k in RENAMED]
+        if old:
+            raise ParameterError(renamed_key_message(old[0]))
+        init(self, *args, **kwargs)
+    cls.__init__ = __init__
+    return cls
+
+
+@_refuse_renamed
 @dataclass(frozen=True)
 class PlantSettings:
-    """Mismatches of the simulated vehicle (all zero = the nominal model (1)).
+    """The simulated vehicle (all at defaults = the nominal model (1)); module doc for the model.
 
-    Attributes
+    Attributes (inner loop: the keys of the vehicle files' ``[inner_loop]``)
     ----------
-    attitude_tau : float or (float, float)
-        Time constant [s] of the inner attitude loop (first-order lag on φ, θ; one value or
-        [roll, pitch]); 0 = ideal.
-    attitude_gain : float or (float, float)
-        Steady-state roll / roll set-point and pitch / pitch set-point (1 = exact tracking).
-    thrust_gain : float
-        Applied thrust / commanded thrust (1 = no mismatch; 0.97 = a 3 % thrust-coefficient error
-        or a 3 % heavier vehicle).
-    thrust_tau : float
+    order : {1, 2}
+        Order of the roll/pitch responses.
+    tau_roll, tau_pitch : float
+        First-order time constants [s] (``order = 1``); 0 = ideal tracking.
+    zeta_roll, zeta_pitch : float
+        Damping ratios ζ > 0 (``order = 2``; 1 = critically damped).
+    omega_roll, omega_pitch : float
+        Natural frequencies ω_n [rad/s] (``order = 2``, required there).
+    gain_roll, gain_pitch : float
+        Steady-state attitude / attitude set-point (1 = exact tracking).
+    tau_thrust : float
         Motor (thrust) time constant [s]; 0 = the thrust follows at once.
+    gain_thrust : float
+        Produced thrust / commanded thrust (1 = no mismatch; 0.97 = a 3 % thrust-coefficient error
+        or a 3 % heavier vehicle).
+    delay_attitude, delay_thrust : float
+        Dead times [s] of the roll/pitch and thrust responses (inside the vehicle; the radio
+        link's whole-sample latency is ``delay_steps``).
     disturbance : (float, float, float)
         Constant acceleration [m/s²] in the world frame added to a_ψ (a steady wind).
     measure_attitude : bool
-        ``measure`` returns [x, y, z, vx, vy, vz, φ, θ] (the inner loop's attitude) instead of the 6 states.
+        ``measure`` returns [x, y, z, vx, vy, vz, φ, θ] (the vehicle's true attitude, noisy).
+    measure_thrust : bool
+        ... and T (the produced thrust per mass) after them (needs ``measure_attitude``).
+    attitude_noise_std : float
+        Standard deviation [rad] of the measured roll and pitch.
+    thrust_noise_std : float
+        Standard deviation [m/s²] of the measured thrust.
     delay_steps : int
         Input delay in sampling periods (Section VII-A: 1).
     yaw_model : {"constant", "random_walk", "sinusoid"}
@@ -111,8 +178,9 @@ class PlantSettings:
         Random-walk intensity [rad/√s].
     yaw_amplitude, yaw_period : float
         Sinusoid amplitude [rad] and period [s].
-    noise_std : tuple(float, float, float)
-        Standard deviations of the measurement noise on position [m], velocity [m/s], yaw [rad].
+    noise_std : (float, float, float)
+        Standard deviations of the measurement noise on position [m], velocity [m/s], yaw [rad]
+        (exactly three values: a single value would have to mean one unit for all three).
     seed : int
         Seed of the yaw random walk and of the measurement noise.
     rtol, atol : float
@@ -120,15 +188,31 @@ class PlantSettings:
     kind : {"simulated", "rotorpy"}
         Which simulator: :class:`SimulatedPlant` (this module) or rotorpy
         (:mod:`.rotorpy_plant`, which honours only the fields it names).
+    rotorpy_vehicle : {"crazyflie", "crazyfliebrushless"}
+        rotorpy's parameter set (``rotorpy.vehicles.<name>_params``); rotorpy only.
+    rotorpy_params : dict
+        Overrides of that parameter set's numeric entries (e.g. ``{"kp_att": 155.0}``); rotorpy only.
     """
 
-    attitude_tau: float | tuple = 0.0
-    thrust_gain: float = 1.0
+    order: int = 1
+    tau_roll: float = 0.0
+    tau_pitch: float = 0.0
+    zeta_roll: float = 1.0
+    zeta_pitch: float = 1.0
+    omega_roll: float = 0.0
+    omega_pitch: float = 0.0
+    gain_roll: float = 1.0
+    gain_pitch: float = 1.0
+    tau_thrust: float = 0.0
+    gain_thrust: float = 1.0
+    delay_attitude: float = 0.0
+    delay_thrust: float = 0.0
     delay_steps: int = 0
-    attitude_gain: float | tuple = 1.0
-    thrust_tau: float = 0.0
     disturbance: tuple = (0.0, 0.0, 0.0)
     measure_attitude: bool = False
+    measure_thrust: bool = False
+    attitude_noise_std: float = 0.0
+    thrust_noise_std: float = 0.0
     yaw_model: str = "constant"
     yaw0: float = 0.0
     yaw_rate_std: float = 0.0
@@ -139,99 +223,226 @@ class PlantSettings:
     rtol: float = 1e-10
     atol: float = 1e-12
     kind: str = "simulated"
+    rotorpy_vehicle: str = "crazyflie"
+    rotorpy_params: tuple = ()
 
     def __post_init__(self):
-        if self.kind not in PLANT_KINDS:
-            raise ParameterError(f"kind={self.kind!r} is not one of {PLANT_KINDS}")
-        for name in ("attitude_tau", "attitude_gain"):
-            v = getattr(self, name)
-            pair = tuple(v) if isinstance(v, (list, tuple, np.ndarray)) else (v,)
-            if len(pair) not in (1, 2) or any(isinstance(a, bool) or not isinstance(a, (int, float, np.floating))
-                                              or not math.isfinite(a) for a in pair):
-                raise ParameterError(f"{name}={v!r} must be a finite number or a pair [roll, pitch]")
-            if name == "attitude_tau" and min(pair) < 0:
-                raise ParameterError(f"attitude_tau={v!r} must be >= 0")
-            if name == "attitude_gain" and min(pair) <= 0:
-                raise ParameterError(f"attitude_gain={v!r} must be > 0")
-            object.__setattr__(self, name, float(pair[0]) if len(pair) == 1 else tuple(float(a) for a in pair))
-        for name in ("thrust_gain", "thrust_tau", "yaw0", "yaw_rate_std", "yaw_amplitude", "yaw_period", "rtol", "atol"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise ParameterError(f"{name}={v!r} must be a finite number")
-        if self.thrust_tau < 0:
-            raise ParameterError(f"thrust_tau={self.thrust_tau} must be >= 0")
-        dist = np.asarray(self.disturbance, float).ravel() if not isinstance(self.disturbance, str) else None
-        if dist is None or dist.shape != (3,) or not np.all(np.isfinite(dist)):
-            raise ParameterError(f"disturbance={self.disturbance!r} must be three finite accelerations [m/s²]")
-        object.__setattr__(self, "disturbance", tuple(float(a) for a in dist))
-        if not isinstance(self.measure_attitude, bool):
-            raise ParameterError(f"measure_attitude={self.measure_attitude!r} must be true or false")
-        if self.thrust_gain <= 0:
-            raise ParameterError(f"thrust_gain={self.thrust_gain} must be > 0")
-        if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, (int, np.integer)) or self.delay_steps < 0:
-            raise ParameterError(f"delay_steps={self.delay_steps!r} must be an integer >= 0")
-        if self.yaw_model not in YAW_MODELS:
-            raise ParameterError(f"yaw_model={self.yaw_model!r} is not one of {YAW_MODELS}")
-        if self.yaw_rate_std < 0 or self.yaw_period <= 0:
-            raise ParameterError("yaw_rate_std must be >= 0 and yaw_period > 0")
-        ns = tuple(float(v) for v in np.broadcast_to(np.asarray(self.noise_std, float), (3,)))
-        if any(v < 0 or not math.isfinite(v) for v in ns):
-            raise ParameterError(f"noise_std={self.noise_std!r} must be three finite numbers >= 0")
-        object.__setattr__(self, "noise_std", ns)
-        object.__setattr__(self, "delay_steps", int(self.delay_steps))
+        put = functools.partial(object.__setattr__, self)
+        checks.choice("kind", self.kind, PLANT_KINDS)
+        put("order", checks.integer("order", self.order, low=1, high=2))
+        for name in ("tau_roll", "tau_pitch", "tau_thrust", "delay_attitude", "delay_thrust", "omega_roll",
+                     "omega_pitch", "attitude_noise_std", "thrust_noise_std", "yaw_rate_std"):
+            put(name, checks.number(name, getattr(self, name), low=0.0))
+        for name in ("zeta_roll", "zeta_pitch", "gain_roll", "gain_pitch", "gain_thrust", "yaw_period", "rtol",
+                     "atol"):
+            put(name, checks.number(name, getattr(self, name), low=0.0, low_open=True))
+        for name in ("yaw0", "yaw_amplitude"):
+            put(name, checks.number(name, getattr(self, name)))
+        if self.order == 1:
+            for name in ("zeta_roll", "zeta_pitch", "omega_roll", "omega_pitch"):
+                default = 1.0 if name.startswith("zeta") else 0.0
+                if getattr(self, name) != default:
+                    raise ParameterError(f"{name}={getattr(self, name)!r} describes a second-order response: "
+                                         f"set order = 2 (with order = 1 the roll/pitch time constants are "
+                                         f"tau_roll, tau_pitch)")
+        else:
+            for axis in ("roll", "pitch"):
+                if getattr(self, f"tau_{axis}") != 0.0:
+                    raise ParameterError(f"tau_{axis}={getattr(self, f'tau_{axis}')!r} is the first-order time "
+                                         f"constant; with order = 2 give omega_{axis} and zeta_{axis}")
+                if getattr(self, f"omega_{axis}") <= 0.0:
+                    raise ParameterError(f"omega_{axis}={getattr(self, f'omega_{axis}')!r}: order = 2 needs the "
+                                         f"natural frequency omega_{axis} > 0 [rad/s] "
+                                         "(second_order_omega gives it from a 63 % step time)")
+        if isinstance(self.disturbance, (str, bytes)) or np.size(self.disturbance) != 3:
+            raise ParameterError(f"disturbance={self.disturbance!r} must be three accelerations [m/s²] (world x, y, z)")
+        dist = checks.vector("disturbance", self.disturbance, (3,))
+        put("disturbance", tuple(float(a) for a in dist))
+        put("measure_attitude", checks.flag("measure_attitude", self.measure_attitude))
+        put("measure_thrust", checks.flag("measure_thrust", self.measure_thrust))
+        if self.measure_thrust and not self.measure_attitude:
+            raise ParameterError("measure_thrust=true needs measure_attitude=true (the measurement is "
+                                 "[p, v, roll, pitch, thrust])")
+        put("delay_steps", checks.integer("delay_steps", self.delay_steps, low=0))
+        checks.choice("yaw_model", self.yaw_model, YAW_MODELS)
+        ns = self.noise_std
+        if isinstance(ns, (str, bytes)) or np.ndim(ns) != 1 or np.size(ns) != 3:
+            raise ParameterError(f"noise_std={ns!r} must be three standard deviations [position m, velocity "
+                                 "m/s, yaw rad] (one value would mix the units; the measured attitude has "
+                                 "attitude_noise_std)")
+        ns = checks.vector("noise_std", ns, (3,))
+        if np.any(ns < 0):
+            raise ParameterError(f"noise_std={ns.tolist()} must be >= 0")
+        put("noise_std", tuple(float(v) for v in ns))
+        put("seed", checks.seed("seed", self.seed))
+        checks.choice("rotorpy_vehicle", self.rotorpy_vehicle, ROTORPY_VEHICLES)
+        put("rotorpy_params", _param_overrides(self.rotorpy_params))
+        if self.kind != "rotorpy" and (self.rotorpy_vehicle != "crazyflie" or self.rotorpy_params):
+            raise ParameterError("rotorpy_vehicle and rotorpy_params choose rotorpy's vehicle: they need "
+                                 "kind = 'rotorpy'")
 
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def from_table(cls, table, source: str = "[plant]") -> "PlantSettings":
+        """Settings from a table (a scenario file's ``[plant]``): lists become tuples, an unknown key
+        is an error listing the allowed ones, an old key an error naming its replacement."""
+        if not isinstance(table, dict):
+            raise ParameterError(f"{source}: must be a table, got {type(table).__name__}")
+        allowed = [f.name for f in fields(cls)]
+        for key in table:
+            if key in RENAMED:
+                raise ParameterError(f"{source}: {renamed_key_message(key)}")
+            if key not in allowed:
+                raise ParameterError(f"{source}: unknown key {key!r}; allowed: {', '.join(allowed)}")
+        try:
+            return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()})
+        except ParameterError as exc:
+            raise ParameterError(f"{source}: {exc}") from None
+
+    @classmethod
+    def from_inner_loop(cls, loop, **settings) -> "PlantSettings":
+        """A plant whose inner loop is ``loop`` (any object with some of :data:`INNER_LOOP_FIELDS`
+        as attributes, e.g. :class:`~thrust_nmpc.model.inner_loop.InnerLoop`), with ``settings``
+        for the rest (they win over the loop's)."""
+        values = {n: getattr(loop, n) for n in INNER_LOOP_FIELDS if hasattr(loop, n)}
+        values.update(settings)
+        return cls(**values)
+
+    # ---------------------------------------------------------------- views
     @property
     def taus(self) -> tuple[float, float]:
-        """(τ_φ, τ_θ)."""
-        a = self.attitude_tau
-        return (a, a) if isinstance(a, float) else a
+        """(τ_φ, τ_θ) of a first-order loop."""
+        return (self.tau_roll, self.tau_pitch)
 
     @property
     def gains(self) -> tuple[float, float]:
         """(k_φ, k_θ)."""
-        a = self.attitude_gain
-        return (a, a) if isinstance(a, float) else a
+        return (self.gain_roll, self.gain_pitch)
 
-    @property
-    def nominal(self) -> bool:
-        return (self.kind == "simulated" and max(self.taus) == 0 and self.gains == (1.0, 1.0) and self.thrust_gain == 1
-                and self.thrust_tau == 0 and not any(self.disturbance) and self.delay_steps == 0
-                and self.yaw_model == "constant" and not any(self.noise_std))
+    def step_time_63(self, axis: str = "roll") -> float:
+        """Time [s] to 63 % of a step of the roll (or pitch) set-point, dead time included."""
+        checks.choice("axis", axis, ("roll", "pitch"))
+        if self.order == 1:
+            core = getattr(self, f"tau_{axis}")
+        else:
+            core = second_order_t63(getattr(self, f"zeta_{axis}"), getattr(self, f"omega_{axis}"))
+        return self.delay_attitude + core
+
+
+def _param_overrides(value) -> tuple:
+    """``rotorpy_params`` as a sorted tuple of (name, float) pairs (a dict or pairs given)."""
+    if isinstance(value, dict):
+        items = list(value.items())
+    else:
+        try:
+            items = [tuple(p) for p in value]
+        except TypeError:
+            raise ParameterError(f"rotorpy_params={value!r} must be a table of parameter overrides") from None
+        if any(len(p) != 2 for p in items):
+            raise ParameterError(f"rotorpy_params={value!r} must be a table of parameter overrides")
+    out = {}
+    for k, v in items:
+        checks.text("rotorpy_params key", k)
+        out[k] = checks.number(f"rotorpy_params.{k}", v)
+    return tuple(sorted(out.items()))
 
 
 def zero_mismatch(yaw0: float = 0.0) -> PlantSettings:
     return PlantSettings(yaw0=yaw0)
 
 
+# ---------------------------------------------------------------- second-order responses
+def second_order_step(t, zeta: float, omega: float):
+    """Unit-step response of ÿ + 2ζω ẏ + ω² y = ω² u from rest (any ζ > 0)."""
+    t = np.asarray(t, float)
+    s = omega * t
+    if zeta < 1.0:
+        wd = math.sqrt(1.0 - zeta * zeta)
+        return 1.0 - np.exp(-zeta * s) * (np.cos(wd * s) + zeta / wd * np.sin(wd * s))
+    if zeta == 1.0:
+        return 1.0 - np.exp(-s) * (1.0 + s)
+    r = math.sqrt(zeta * zeta - 1.0)
+    p1, p2 = zeta - r, zeta + r                       # poles −ω p1, −ω p2
+    return 1.0 - (p2 * np.exp(-p1 * s) - p1 * np.exp(-p2 * s)) / (p2 - p1)
+
+
+@functools.lru_cache(maxsize=64)
+def _t63_times_omega(zeta: float) -> float:
+    level = 1.0 - math.exp(-1.0)
+    hi = 1.0
+    while second_order_step(hi, zeta, 1.0) < level:
+        hi *= 2.0
+    return brentq(lambda s: float(second_order_step(s, zeta, 1.0)) - level, 0.0, hi, xtol=1e-14)
+
+
+def second_order_t63(zeta: float, omega: float) -> float:
+    """Time [s] to 63 % (1 − e⁻¹) of a step of the second-order response (first crossing)."""
+    zeta = checks.number("zeta", zeta, low=0.0, low_open=True)
+    omega = checks.number("omega", omega, low=0.0, low_open=True)
+    return _t63_times_omega(zeta) / omega
+
+
+def second_order_omega(zeta: float, t63: float) -> float:
+    """The natural frequency ω_n [rad/s] whose second-order response with damping ζ reaches 63 %
+    of a step at ``t63`` [s]."""
+    zeta = checks.number("zeta", zeta, low=0.0, low_open=True)
+    t63 = checks.number("t63", t63, low=0.0, low_open=True)
+    return _t63_times_omega(zeta) / t63
+
+
+# ---------------------------------------------------------------- the simulated vehicle
+def _split_delay(delay: float, dt: float) -> tuple[int, float]:
+    """L = mΔt + ε with 0 <= ε < Δt (ε below 1e-9 Δt is taken as 0)."""
+    m = int(math.floor(delay / dt + 1e-9))
+    eps = delay - m * dt
+    return m, (0.0 if eps < 1e-9 * dt else eps)
+
+
 class SimulatedPlant:
-    """The simulated vehicle of Section VII (module doc), following the plant protocol."""
+    """The package's simulated vehicle (module doc), following the plant protocol."""
 
     detailed_log = True
 
     def __init__(self, vehicle: Vehicle, settings: PlantSettings, steps: int):
+        if not isinstance(settings, PlantSettings) or settings.kind != "simulated":
+            raise ParameterError(f"settings={settings!r} must be PlantSettings(kind='simulated', ...)")
         self.vehicle, self.s = vehicle, settings
-        self.rng_yaw = np.random.default_rng([settings.seed, 1])
-        self.rng_noise = np.random.default_rng([settings.seed, 2])
-        dt = vehicle.dt
+        s, dt = settings, vehicle.dt
+        self.rng_yaw = np.random.default_rng([s.seed, 1])
         t = np.arange(steps + 2) * dt
-        if settings.yaw_model == "random_walk":
-            inc = self.rng_yaw.normal(0.0, settings.yaw_rate_std * math.sqrt(dt), steps + 1)
-            self.yaw_samples = settings.yaw0 + np.r_[0.0, np.cumsum(inc)]
-        elif settings.yaw_model == "sinusoid":
-            self.yaw_samples = settings.yaw0 + settings.yaw_amplitude * np.sin(2 * np.pi * t / settings.yaw_period)
+        if s.yaw_model == "random_walk":
+            inc = self.rng_yaw.normal(0.0, s.yaw_rate_std * math.sqrt(dt), steps + 1)
+            self.yaw_samples = s.yaw0 + np.r_[0.0, np.cumsum(inc)]
+        elif s.yaw_model == "sinusoid":
+            self.yaw_samples = s.yaw0 + s.yaw_amplitude * np.sin(2 * np.pi * t / s.yaw_period)
         else:
-            self.yaw_samples = np.full(steps + 2, settings.yaw0)
+            self.yaw_samples = np.full(steps + 2, s.yaw0)
+        # the channels (thrust, roll, pitch): 0 = static, 1 = first order, 2 = second order
+        self.kinds = [1 if s.tau_thrust > 0 else 0] + [
+            (2 if s.order == 2 else (1 if getattr(s, f"tau_{a}") > 0 else 0)) for a in ("roll", "pitch")]
+        self.goal_gain = np.array([s.gain_thrust, s.gain_roll, s.gain_pitch])
+        self.delays = [_split_delay(s.delay_thrust, dt)] + [_split_delay(s.delay_attitude, dt)] * 2
         self.pending: list[np.ndarray] = []
+        self.reset(np.zeros(6))
 
     def reset(self, x0) -> None:
         self.state = np.asarray(x0, float).copy()
-        #: the inner loop's actual (T, φ, θ): hovering level before the flight (u_e commanded)
-        self.out = np.array([self.s.thrust_gain * self.vehicle.g, 0.0, 0.0])
+        #: the inner loop's actual outputs (T, φ, θ) and the roll/pitch rates of a second-order loop:
+        #: hovering level before the flight (u_e commanded)
+        self.out = np.array([self.s.gain_thrust * self.vehicle.g, 0.0, 0.0])
+        self.rates = np.zeros(3)
         self.pending = [self.vehicle.u_e.copy() for _ in range(self.s.delay_steps)]
+        self.received: list[np.ndarray] = []           # command received over [jΔt, (j+1)Δt), j = 0, 1, ...
+        self.rng_noise = np.random.default_rng([self.s.seed, 2])
+        self.rng_attitude = np.random.default_rng([self.s.seed, 3])
+        self._snapshot: tuple[int, np.ndarray] | None = None
 
     def log_columns(self, k: int) -> dict:
+        """Extra log columns at step k: the true inner-loop outputs at t = kΔt, before the
+        step's command acts (module doc: the log convention), the true yaw and the delay."""
+        out = self._snapshot[1] if self._snapshot is not None and self._snapshot[0] == k else self.out
         return {"yaw_true": self.yaw(k * self.vehicle.dt), "delay_steps": self.s.delay_steps,
-                "T_true": float(self.out[0]), "phi_true": float(self.out[1]), "theta_true": float(self.out[2])}
+                "T_true": float(out[0]), "phi_true": float(out[1]), "theta_true": float(out[2])}
 
     def yaw(self, t: float) -> float:
         """True yaw at time t (linear between samples for the random walk)."""
@@ -242,45 +453,98 @@ class SimulatedPlant:
         w = t / dt - k
         return float((1 - w) * self.yaw_samples[k] + w * self.yaw_samples[k + 1])
 
+    def attitude(self) -> dict:
+        """The vehicle's true roll, pitch [rad] and thrust per mass [m/s²] now."""
+        return {"phi": float(self.out[1]), "theta": float(self.out[2]), "T": float(self.out[0])}
+
     def measure(self, k: int) -> tuple[np.ndarray, float]:
-        """Measured state (and attitude, with ``measure_attitude``) and yaw at sample k (seeded noise)."""
+        """Measured state (and the true attitude and thrust, with ``measure_attitude`` /
+        ``measure_thrust``) and yaw at sample k (seeded noise)."""
         noise, yaw_noise = measurement_noise(self.rng_noise, self.s.noise_std)
         x = self.state + noise
         if self.s.measure_attitude:
-            sy = self.s.noise_std[2]
-            x = np.r_[x, self.out[1:] + (self.rng_noise.normal(0, sy, 2) if sy else 0.0)]
+            x = np.r_[x, self.out[1:] + attitude_noise(self.rng_attitude, self.s.attitude_noise_std, 2)]
+            if self.s.measure_thrust:
+                x = np.r_[x, self.out[0] + attitude_noise(self.rng_attitude, self.s.thrust_noise_std, 1)]
         return x, self.yaw(k * self.vehicle.dt) + yaw_noise
+
+    def _seen(self, channel: int, j: int) -> float:
+        """The set-point that channel (0 thrust, 1 roll, 2 pitch) of the vehicle's inner loop acts
+        on during the j-th sample of its dead-time-shifted input (hover before the first)."""
+        u = self.received[j] if j >= 0 else self.vehicle.u_e
+        return float(u[channel])
 
     def advance(self, k: int, u_command) -> np.ndarray:
         """Queue ``u_command`` (computed at k), apply the command due at k over [kΔt, (k+1)Δt)
         and return that command (what the vehicle's inner loop received; it then produces the
-        thrust thrust_gain·T_c and the attitude k·(φ_c, θ_c) through the lags)."""
+        thrust and the attitude through its responses and dead times)."""
+        self._snapshot = (k, self.out.copy())
         self.pending.append(np.asarray(u_command, float).copy())
         u = self.pending.pop(0)
+        while len(self.received) < k:                    # a plant advanced from k > 0 without history
+            self.received.append(self.vehicle.u_e.copy())
+        self.received.append(u.copy())
         veh, s = self.vehicle, self.s
-        kr, kp = s.gains
-        goal = np.array([s.thrust_gain * u[0], kr * u[1], kp * u[2]])
-        taus = np.array([s.thrust_tau, *s.taus])
-        lag = taus > 0
-        out = np.where(lag, self.out, goal)                  # channels without a lag jump to their goal
+        dt = veh.dt
+        t0, t1 = k * dt, (k + 1) * dt
+        # the segments of [t0, t1] where every channel's delayed set-point is constant
+        cuts = sorted({t0 + eps for _, eps in self.delays if eps > 0.0} | {t0, t1})
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            goal = np.empty(3)
+            for c, (m, eps) in enumerate(self.delays):
+                j = k - m - (1 if a < t0 + eps - 1e-12 * dt else 0)
+                goal[c] = self.goal_gain[c] * self._seen(c, j)
+            self._integrate(a, b, goal, k)
+        return u.copy()
+
+    def _integrate(self, t0: float, t1: float, goal: np.ndarray, k: int) -> None:
+        s, veh = self.s, self.vehicle
+        kinds = self.kinds
+        out = self.out.copy()
+        for c in range(3):
+            if kinds[c] == 0:                             # channels without dynamics jump to their goal
+                out[c] = goal[c]
+        tau = (s.tau_thrust, s.tau_roll, s.tau_pitch)
+        zeta = (0.0, s.zeta_roll, s.zeta_pitch)
+        omega = (0.0, s.omega_roll, s.omega_pitch)
+        # z = [p (3), v (3), then per dynamic channel: y (and ẏ for second order)]
+        slots = []
+        z0 = [*self.state]
+        for c in range(3):
+            if kinds[c] >= 1:
+                slots.append((c, len(z0)))
+                z0.append(out[c])
+                if kinds[c] == 2:
+                    z0.append(self.rates[c])
         dist = s.disturbance
-        t0, t1 = k * veh.dt, (k + 1) * veh.dt
-        idx = np.flatnonzero(lag)
+        g = veh.g
 
         def rhs(t, z):
             y = out.copy()
-            y[idx] = z[6:]
-            a = acceleration(y[0], y[1], y[2], self.yaw(t), veh.g, sin=math.sin, cos=math.cos)
-            return [z[3], z[4], z[5], a[0] + dist[0], a[1] + dist[1], a[2] + dist[2],
-                    *((goal[idx] - z[6:]) / taus[idx])]
-        sol = solve_ivp(rhs, (t0, t1), np.r_[self.state, out[idx]], method="DOP853", rtol=s.rtol, atol=s.atol)
+            dz = [z[3], z[4], z[5], 0.0, 0.0, 0.0]
+            for c, i in slots:
+                y[c] = z[i]
+                if kinds[c] == 1:
+                    dz.append((goal[c] - z[i]) / tau[c])
+                else:
+                    w = omega[c]
+                    dz.append(z[i + 1])
+                    dz.append(w * w * (goal[c] - z[i]) - 2.0 * zeta[c] * w * z[i + 1])
+            a = acceleration(y[0], y[1], y[2], self.yaw(t), g, sin=math.sin, cos=math.cos)
+            dz[3], dz[4], dz[5] = a[0] + dist[0], a[1] + dist[1], a[2] + dist[2]
+            return dz
+        if t1 <= t0:
+            return
+        sol = solve_ivp(rhs, (t0, t1), np.asarray(z0, float), method="DOP853", rtol=s.rtol, atol=s.atol)
         if not sol.success:
             raise SimulationError(f"plant integration failed at k={k}: {sol.message}")
         z = sol.y[:, -1]
         self.state = z[:6].copy()
-        out[idx] = z[6:]
+        for c, i in slots:
+            out[c] = z[i]
+            if kinds[c] == 2:
+                self.rates[c] = z[i + 1]
         self.out = out
-        return u.copy()
 
 
 class NominalPlant:
@@ -317,22 +581,28 @@ def make_plant(settings: PlantSettings | None, vehicle: Vehicle, psi: float, ste
     return SimulatedPlant(vehicle, settings, steps)
 
 
+#: what a rotorpy run keeps of a file's simulated plant: the experimental conditions, not the vehicle
+CONDITIONS = ("delay_steps", "yaw0", "noise_std", "seed", "measure_attitude", "measure_thrust", "attitude_noise_std",
+              "thrust_noise_std")
+
+
 def plant_of_kind(settings: PlantSettings | None, kind: str, psi: float = 0.0) -> PlantSettings | None:
     """The plant of a scenario whose file says ``settings`` when the user asks for ``kind``
     (``--plant``): ``"model"`` the nominal model (1) (None); ``"simulated"`` :class:`SimulatedPlant`
     with the file's settings (without any: no mismatch, yaw ``psi``, the scenario's constant yaw);
-    ``"rotorpy"`` rotorpy's vehicle
-    under the file's experimental conditions — input delay, measurement noise, seed, yaw — while
-    the file's emulation of the vehicle (attitude lag, thrust mismatch, yaw drift) is dropped:
-    rotorpy simulates the vehicle itself.  A file whose plant is already rotorpy keeps its settings."""
+    ``"rotorpy"`` rotorpy's vehicle under the file's experimental conditions (:data:`CONDITIONS`:
+    input delay, measurement noise and what is measured, seed, yaw) while the file's emulation of
+    the vehicle (inner loop, thrust mismatch, yaw drift) is dropped: rotorpy simulates the vehicle
+    itself.  A file whose plant is already rotorpy keeps its settings."""
     if kind == "model":
         return None
     base = settings if settings is not None else PlantSettings(yaw0=float(psi))
     if kind == "simulated":
-        return base if base.kind == "simulated" else replace(base, kind="simulated")
+        if base.kind == "simulated":
+            return base
+        return replace(base, kind="simulated", rotorpy_vehicle="crazyflie", rotorpy_params=())
     if kind == "rotorpy":
         if base.kind == "rotorpy":
             return base
-        return PlantSettings(kind="rotorpy", delay_steps=base.delay_steps, yaw0=base.yaw0,
-                             noise_std=base.noise_std, seed=base.seed)
+        return PlantSettings(kind="rotorpy", **{n: getattr(base, n) for n in CONDITIONS})
     raise ParameterError(f"plant kind {kind!r} is not one of ('model',) + {PLANT_KINDS}")

@@ -26,11 +26,20 @@ from .plant import PlantSettings
 from .scenario import Scenario
 
 DEFAULT_GRID = {
-    "attitude_tau": [0.0, 0.02, 0.05, 0.08, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5],
-    "thrust_gain_low": [1.0, 0.95, 0.9, 0.85, 0.8, 0.7, 0.6, 0.5],
-    "thrust_gain_high": [1.0, 1.05, 1.1, 1.2, 1.3, 1.5, 1.7, 2.0],
+    "tau_roll_pitch": [0.0, 0.02, 0.05, 0.08, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5],
+    "gain_thrust_low": [1.0, 0.95, 0.9, 0.85, 0.8, 0.7, 0.6, 0.5],
+    "gain_thrust_high": [1.0, 1.05, 1.1, 1.2, 1.3, 1.5, 1.7, 2.0],
     "delay_steps": [0, 1, 2, 3, 4, 5],
 }
+
+
+def _axis_settings(axis: str, v) -> PlantSettings:
+    """The plant of one point: ``tau_roll_pitch`` sets both time constants, ``gain_thrust_low`` /
+    ``_high`` the thrust gain, any other axis the PlantSettings field of its name."""
+    if axis == "tau_roll_pitch":
+        return PlantSettings(tau_roll=float(v), tau_pitch=float(v))
+    field = "gain_thrust" if axis.startswith("gain_thrust") else axis
+    return PlantSettings(**{field: (int(v) if field == "delay_steps" else float(v))})
 
 
 def sweep_points(grid: dict | None = None, delay_compensation_too: bool = True) -> list[tuple[str, object, PlantSettings, bool]]:
@@ -41,8 +50,7 @@ def sweep_points(grid: dict | None = None, delay_compensation_too: bool = True) 
         variants = [False, True] if (axis == "delay_steps" and delay_compensation_too) else [False]
         for comp in variants:
             for v in values:
-                field = "thrust_gain" if axis.startswith("thrust_gain") else axis
-                ps = PlantSettings(**{field: (int(v) if field == "delay_steps" else float(v))})
+                ps = _axis_settings(axis, v)
                 points.append((axis + (" (compensated)" if comp else ""), v, ps, comp))
     return points
 
