@@ -12,7 +12,8 @@ _EXPORTS = {
     "RunOptions": ".closed_loop", "ClosedLoopResult": ".closed_loop", "run_closed_loop": ".closed_loop",
     "STATE_COLUMNS": ".closed_loop", "INPUT_COLUMNS": ".closed_loop",
     "convergence_time": ".metrics", "residual_amplitude": ".metrics", "realtime_report": ".metrics",
-    "input_violation": ".metrics", "assess": ".metrics",
+    "input_violation": ".metrics", "assess": ".metrics", "tail_max_position": ".metrics",
+    "setpoint_reversals": ".metrics", "setpoint_rate_rms": ".metrics",
     "robustness_sweep": ".robustness", "DEFAULT_GRID": ".robustness",
 }
 __all__ = list(_EXPORTS)

@@ -1,5 +1,6 @@
 """Metrics of closed-loop logs, each written once: convergence time, residual motion (limit
-cycles), input violation, the real-time report, and whether a run stabilized."""
+cycles), input violation, the real-time report, whether a run stabilized, and the set-points'
+quality (what is left of the flight, reversals, the RMS of their step-to-step change)."""
 
 from __future__ import annotations
 
@@ -73,3 +74,40 @@ def assess(result, vehicle: Vehicle, settle_s: float = 2.0, v_tol: float = 0.02,
     return {"stabilized": bool(ok), "completed": result.completed, "inputs_in_U": inputs_ok,
             "final_speed": speed, "amplitude_m": amplitude,
             "offset_m": float(np.linalg.norm(tail[:, :3].mean(axis=0)))}
+
+
+# ---------------------------------------------------------------- set-point quality (the flight matrix)
+def tail_max_position(result, dt: float, window_s: float = 2.0) -> float:
+    """max ‖p‖ over the last ``window_s`` seconds: what is left of the flight, offset included."""
+    return float(np.linalg.norm(tail_window(result, dt, window_s)[:, :3], axis=1).max())
+
+
+def _setpoints(result, dt: float, window_s: float) -> np.ndarray:
+    """The roll and pitch set-points [rad] applied over the last ``window_s`` seconds (n, 2)."""
+    u = result.log[["phi", "theta"]].dropna().to_numpy()
+    return u[-max(2, int(round(window_s / dt))):]
+
+
+def setpoint_reversals(result, dt: float, window_s: float = 6.0, threshold_deg: float = 0.25) -> tuple[int, int]:
+    """(roll, pitch): how often each set-point changes sign with more than ``threshold_deg`` on both
+    sides over the last ``window_s`` seconds — a hysteresis count: the sign is that of the last
+    value beyond ±threshold, and a reversal is a change of it (0.3°, 0.1°, −0.3° is one)."""
+    s = _setpoints(result, dt, window_s)
+    th = np.radians(threshold_deg)
+    out = []
+    for col in s.T:
+        side, n = 0, 0
+        for v in col:
+            new = 1 if v > th else (-1 if v < -th else side)
+            n += int(side != 0 and new != side)
+            side = new
+        out.append(n)
+    return out[0], out[1]
+
+
+def setpoint_rate_rms(result, dt: float, window_s: float = 4.0) -> tuple[float, float]:
+    """(roll, pitch): RMS [deg] of the step-to-step change of each set-point over the last
+    ``window_s`` seconds (how much the set-points shake)."""
+    d = np.diff(_setpoints(result, dt, window_s + dt), axis=0)
+    r = np.degrees(np.sqrt(np.mean(d * d, axis=0)))
+    return float(r[0]), float(r[1])

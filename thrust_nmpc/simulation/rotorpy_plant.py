@@ -92,6 +92,14 @@ from ..model.vehicle import Vehicle
 from .measurement import attitude_noise, measurement_noise
 
 log = logging.getLogger(__name__)
+_WARNED: set = set()          # each warning once per process (a matrix builds many plants)
+
+
+def _warn_once(msg: str, *args) -> None:
+    key = msg % args
+    if key not in _WARNED:
+        _WARNED.add(key)
+        log.warning(msg, *args)
 
 INSTALL_HINT = "pip install 'thrust_nmpc[rotorpy]' (or: pip install rotorpy)"
 ROTORPY_G = 9.81        # rotorpy's gravity (Multirotor.g), fixed in its source
@@ -395,17 +403,17 @@ class RotorpyPlant:
         self.body = RigidBody(self.multirotor)
         self.rk4_substeps = rk4_substeps(self.params, self.inner_dt)
         if not attitude_loop_stable(self.params):
-            log.warning("rotorpy plant: the attitude loop of these parameters is unstable when linearised "
+            _warn_once("rotorpy plant: the attitude loop of these parameters is unstable when linearised "
                         "(kd_att = %g <= tau_m kp_att = %g)", self.params["kd_att"],
                         self.params["tau_m"] * self.params["kp_att"])
         if vehicle.T_limit > self.T_range[1] * (1 + 1e-5):   # files round to 4 decimals
-            log.warning("rotorpy plant: the controller's T_limit = %.4g m/s² exceeds the rotors' %.4g m/s² "
+            _warn_once("rotorpy plant: the controller's T_limit = %.4g m/s² exceeds the rotors' %.4g m/s² "
                         "(vehicle file rotorpy-crazyflie has the rotors' range)", vehicle.T_limit, self.T_range[1])
         if self.T_range[0] > 0:
-            log.warning("rotorpy plant: the rotors cannot give less than T = %.4g m/s² (rotor_speed_min > 0); "
+            _warn_once("rotorpy plant: the rotors cannot give less than T = %.4g m/s² (rotor_speed_min > 0); "
                         "the input set (4) assumes T >= 0", self.T_range[0])
         if abs(vehicle.g - ROTORPY_G) > 1e-9:
-            log.warning("rotorpy plant: rotorpy's g = %g differs from the vehicle file's g = %g", ROTORPY_G, vehicle.g)
+            _warn_once("rotorpy plant: rotorpy's g = %g differs from the vehicle file's g = %g", ROTORPY_G, vehicle.g)
         self.reset(np.zeros(6))
 
     # ---------------------------------------------------------------- rotorpy's state
