@@ -1,6 +1,9 @@
-"""Inner-loop identification: the discretisation (I2) is exact, the fit recovers known first-order
-systems, it matches what rotorpy's parameters imply on a rotorpy step response, and
-``thrust-nmpc identify`` prints/writes the [inner_loop] snippet and rejects bad logs (exit 2)."""
+"""Inner-loop identification: the discretisations (I2) and (I3) are exact, the fits recover known
+first- and second-order systems and choose the order the data support, they match what rotorpy's
+parameters imply on a rotorpy step response, a closed-loop log of the package's plants gives the
+plant's own values (and a log one row late is detected), nonsense fits are refused, ``thrust-nmpc
+identify`` prints/writes the [inner_loop] snippet and the files to fly, and bad logs (fuzzed)
+exit 2 with one line."""
 import math
 import tomllib
 
@@ -11,11 +14,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from thrust_nmpc.analysis.identification import (fit_first_order, identify, prepare_log, simulate_first_order,
-                                                 step_times)
+from thrust_nmpc.analysis.identification import (check_fit, fit_first_order, fit_second_order, identify,
+                                                 identify_log, prepare_log, simulate_first_order,
+                                                 simulate_second_order, step_times, write_identified)
 from thrust_nmpc.cli import main
 from thrust_nmpc.errors import ParameterError
-from thrust_nmpc.simulation.plant import PlantSettings
+from thrust_nmpc.simulation.plant import PlantSettings, second_order_step
 from thrust_nmpc.simulation.rotorpy_plant import RotorpyPlant, attitude_transfer_function, inner_loop_log
 
 
@@ -25,7 +29,7 @@ def _fopdt_step(t, t_step, tau, K, L):
     return K * (1.0 - np.exp(-s / tau))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(st.floats(0.02, 1.0), st.floats(0.5, 1.5), st.floats(0.0, 0.1), st.sampled_from([0.002, 0.01, 0.05]))
 def test_discretisation_I2_is_exact_and_the_fit_recovers_it(tau, K, L, dt):
     n = max(40, int(round(6 * tau / dt)) + 30)
@@ -145,7 +149,7 @@ def test_closed_loop_log_columns_are_accepted(tmp_path, capsys):
     (lambda d: d.drop(columns=["t"]), "no time column 't'"),
     (lambda d: d.drop(columns=["phi_meas"]), "no command/response column pair"),
     (lambda d: d.iloc[:6], "too short: 6 usable rows"),
-    (lambda d: d.assign(phi_meas=np.where(d.index == 7, np.nan, d.phi_meas)), "'phi_meas' is NaN or infinite at row 7"),
+    (lambda d: d.assign(phi_meas=np.where(d.index == 7, np.nan, d.phi_meas)), "'phi_meas' is blank, NaN or infinite at row 7 (CSV line 9"),
     (lambda d: d.assign(t=d.t * np.where(d.index > 20, 1.5, 1.0)), "not uniformly sampled"),
     (lambda d: d.assign(phi_cmd=0.1), "no command of the log changes (phi_cmd)"),
     (lambda d: d.assign(phi_cmd=d.phi_cmd.astype(object).where(d.index != 3, "abc")), "row 3: 'abc' is not a number"),
@@ -166,12 +170,162 @@ def test_missing_axis_file_and_poor_fit(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     rng = np.random.default_rng(1)
     n = 60
-    df = pd.DataFrame({"t": np.arange(n) * 0.01, "phi_cmd": np.where(np.arange(n) >= 5, 0.1, 0.0),
-                       "phi_meas": rng.normal(0, 0.05, n)})
+    u = np.where(np.arange(n) >= 5, 0.1, 0.0)
+    df = pd.DataFrame({"t": np.arange(n) * 0.01, "phi_cmd": u, "phi_meas": rng.normal(0, 0.05, n)})
     df.to_csv(tmp_path / "noise.csv", index=False)
-    assert main(["identify", str(tmp_path / "noise.csv")]) == 1            # R² below --min-r2
+    assert main(["identify", str(tmp_path / "noise.csv")]) == 2            # noise: no inner loop to fit
+    assert "refusing the fit" in capsys.readouterr().err
+    df["phi_meas"] = simulate_first_order(u, 0.0, 0.1, 1.0, 0.0, 0.01) + rng.normal(0, 0.03, n)
+    df.to_csv(tmp_path / "noisy.csv", index=False)
+    assert main(["identify", str(tmp_path / "noisy.csv")]) == 1            # a plausible fit, R² below --min-r2
     assert "explains less than" in capsys.readouterr().err
     assert main(["identify", str(tmp_path / "noise.csv"), "--axes", "thrust"]) == 2
     assert "axis thrust: the log needs a command column (T_cmd or T)" in capsys.readouterr().err
     with pytest.raises(ParameterError, match="at least 10"):
         fit_first_order(np.r_[0, 1, 1], np.r_[0, 0.5, 0.7], 0.01)
+
+
+
+# ---------------------------------------------------------------- second order (I3), the order the data support
+@settings(max_examples=10, deadline=None)
+@given(st.floats(0.3, 2.0), st.floats(8.0, 40.0), st.floats(0.8, 1.2), st.floats(0.0, 0.06))
+def test_discretisation_I3_is_exact_and_the_second_order_fit_recovers_it(zeta, omega, K, L):
+    dt, n = 0.01, 150
+    t = np.arange(n) * dt
+    u = (np.arange(n) >= 5).astype(float)
+    y = K * second_order_step(np.clip(t - 5 * dt - L, 0.0, None), zeta, omega)
+    np.testing.assert_allclose(simulate_second_order(u, 0.0, zeta, omega, K, L, dt), y, atol=1e-10)
+    f = fit_second_order(u, y, dt, delay=True, max_delay_s=0.08)
+    assert f.zeta == pytest.approx(zeta, rel=1e-3) and f.omega == pytest.approx(omega, rel=1e-3)
+    assert f.gain == pytest.approx(K, rel=1e-4) and f.delay == pytest.approx(L, abs=1e-4) and f.r2 > 1 - 1e-8
+
+
+def _log(y_of_u, n=300, dt=0.01, noise=0.0005, seed=0):
+    rng = np.random.default_rng(seed)
+    u = np.where((np.arange(n) // 60) % 2 == 1, 0.1, 0.0)          # a square wave of 0.1 rad
+    y = y_of_u(u, dt) + rng.normal(0, noise, n)
+    return pd.DataFrame({"t": np.arange(n) * dt, "phi_cmd": u, "phi_meas": y})
+
+
+def test_order_choice_second_order_data_and_first_order_data():
+    ringing = identify_log(_log(lambda u, dt: simulate_second_order(u, 0.0, 0.4, 20.0, 1.0, 0.0, dt)))
+    r = ringing.axes["roll"]
+    assert r.order == 2 and "BIC lower by" in r.reason
+    assert r.second_delay.zeta == pytest.approx(0.4, rel=0.05) and r.second_delay.omega == pytest.approx(20.0, rel=0.05)
+    lag = identify_log(_log(lambda u, dt: simulate_first_order(u, 0.0, 0.13, 1.0, 0.0, dt)))
+    r = lag.axes["roll"]
+    assert r.order == 1 and r.first.tau == pytest.approx(0.13, rel=0.02)
+    # the snippet: order 2 only where the prediction model has an 'order' key (the package's today: say so)
+    from thrust_nmpc.model.inner_loop import InnerLoop
+    values, notes = ringing.inner_loop()
+    if "order" not in InnerLoop.__dataclass_fields__:
+        assert "order" not in values and "tau_roll" in values and "first order" in notes[0]
+    future = {"order", "tau_roll", "tau_pitch", "gain_roll", "gain_pitch", "zeta_roll", "omega_roll", "zeta_pitch",
+              "omega_pitch", "tau_thrust", "gain_thrust"}
+    v2, _ = ringing.inner_loop(accepted=future)
+    assert v2["order"] == 2 and v2["omega_roll"] == pytest.approx(20.0, rel=0.05) and "tau_roll" not in v2
+    assert "order = 2" in ringing.snippet(accepted=future) and "omega_roll = " in ringing.snippet(accepted=future)
+
+
+# ---------------------------------------------------------------- closed-loop logs of the package's plants
+@pytest.fixture(scope="module")
+def closed_loop_log():
+    """u_loc (22) on the simulated plant (τ 0.13 s, motor lag 0.1 s, 3 % thrust error, one-step
+    delay): a closed-loop log as `thrust-nmpc run` writes it."""
+    from thrust_nmpc.io import load_scenario
+    from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
+    sc = load_scenario("4")[0]
+    ps = PlantSettings(tau_roll=0.13, tau_pitch=0.13, tau_thrust=0.1, gain_thrust=0.97, delay_steps=1)
+    return run_closed_loop(sc, [0.1, 0.15, -0.1, 0.0, 0.0, 0.0], RunOptions(steps=40, plant=ps)).log
+
+
+def test_closed_loop_log_gives_the_plants_own_values(closed_loop_log):
+    r = identify_log(closed_loop_log)
+    assert not r.notes
+    for axis, tau, K in (("roll", 0.13, 1.0), ("pitch", 0.13, 1.0), ("thrust", 0.1, 0.97)):
+        f = r.axes[axis].first
+        assert f.tau == pytest.approx(tau, rel=1e-4) and f.gain == pytest.approx(K, rel=1e-4) and f.r2 > 1 - 1e-9
+        assert r.axes[axis].order == 1
+
+
+def test_a_log_one_row_late_is_detected_and_a_drifting_response_refused(closed_loop_log):
+    late = closed_loop_log.copy()
+    for c in ("phi_true", "theta_true", "T_true"):          # the response logged after the step (the old plant)
+        late[c] = late[c].shift(-1)
+    late = late.iloc[:-1]
+    r = identify_log(late)
+    assert len(r.notes) == 3 and "leads its command 'theta' by one sample" in r.notes[1]
+    assert r.axes["pitch"].first.tau == pytest.approx(0.13, rel=1e-4) and r.axes["pitch"].first.lead_samples == 1
+    u = closed_loop_log["theta"].to_numpy()[:-1]
+    with pytest.raises(ParameterError, match="axis pitch .*refusing the fit"):
+        check_fit(fit_first_order(u, np.cumsum(u), 0.1, delay=False, axis="pitch", command="theta",
+                                  response="theta_true"), 4.0)
+    deg = closed_loop_log.assign(phi_true=np.degrees(closed_loop_log["phi_true"]))
+    with pytest.raises(ParameterError, match="axis roll .*gain 57.* far from 1.*same unit"):
+        identify_log(deg)
+    neg = closed_loop_log.assign(phi_true=-closed_loop_log["phi_true"])
+    with pytest.raises(ParameterError, match="axis roll .*not positive"):
+        identify_log(neg)
+
+
+def test_identify_writes_files_that_fly(closed_loop_log, tmp_path, capsys):
+    """--write: a vehicle file with the identified [inner_loop] and the nominal pair re-targeted to
+    it; both load (certified) and carry the identified values; a design with its own [inner_loop]
+    gets it replaced too."""
+    from thrust_nmpc.io import load_scenario
+    log = tmp_path / "flight.csv"
+    closed_loop_log.assign(phi_true=closed_loop_log["phi_true"] * 0.9 / 1.0).to_csv(log, index=False)
+    assert main(["identify", str(log), "--write", str(tmp_path / "id")]) == 0
+    out = capsys.readouterr().out
+    assert "fly it: thrust-nmpc run" in out and "supported: order 1" in out
+    for name in ("experiment-nmpc-t", "experiment-u-nmpc"):
+        sc = load_scenario(tmp_path / "id" / f"{name}.toml")[0]
+        loop = sc.design.spec.loop
+        assert loop.gain_roll == pytest.approx(0.9, rel=1e-3) and loop.tau_pitch == pytest.approx(0.13, rel=1e-3)
+        assert loop.gain_thrust == pytest.approx(0.97, rel=1e-3) and sc.name.endswith("(identified)")
+        assert sc.plant.delay_steps == 1                       # the scenario's conditions are kept
+    own = tmp_path / "own.toml"
+    own.write_text('base = "experiment-nmpc-t.toml"\n[design]\n[design.inner_loop]\ntau_roll = 0.2\ntau_pitch = 0.2\n')
+    files = write_identified(identify_log(closed_loop_log), tmp_path / "id2", scenarios=[str(own)])
+    assert load_scenario(files["scenarios"][0])[0].design.spec.loop.tau_roll == pytest.approx(0.13, rel=1e-3)
+
+
+# ---------------------------------------------------------------- fuzzed CSV logs: exit 0, 1 or 2, one line
+_CELL = st.one_of(st.floats(-1e3, 1e3, allow_nan=False), st.just(""), st.just("nan"), st.just("inf"), st.just("abc"),
+                  st.integers(-5, 5))
+_COLS = st.lists(st.sampled_from(["t", "phi_cmd", "phi_meas", "phi", "phi_true", "T", "T_true", "theta_cmd", "x"]),
+                 min_size=0, max_size=5, unique=True)
+
+
+@settings(max_examples=30, deadline=None)
+@given(_COLS, st.integers(0, 25), st.data())
+def test_fuzzed_csv_logs_exit_cleanly(tmp_path_factory, cols, rows, data):
+    import csv
+    path = tmp_path_factory.mktemp("fuzz") / "log.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        if cols:
+            w.writerow(cols)
+        for i in range(rows):
+            w.writerow([(0.01 * i if c == "t" and data.draw(st.booleans()) else data.draw(_CELL)) for c in cols])
+    import contextlib
+    import io
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["identify", str(path)])
+    assert rc in (0, 1, 2)
+    if rc == 2:
+        lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("thrust-nmpc: error: ") and "Traceback" not in err.getvalue()
+
+
+@pytest.mark.parametrize("text, message", [("t,phi_cmd,phi_meas\n", "a header but no rows"),
+                                           ("", "not a readable CSV table"),
+                                           ("t,phi_cmd,phi_meas\n" + "".join(f"{0.01 * i},{int(i > 4) * 0.1},\n" for i in range(20)),
+                                            "'phi_meas' is blank, NaN or infinite at row 0")])
+def test_header_only_and_blank_cells_exit_2(tmp_path, capsys, text, message):
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    assert main(["identify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

@@ -15,6 +15,14 @@ is exactly
 (for L = 0: y[k+1] = a y[k] + K(1 − a) u[k]).  Commands before the first sample are taken equal
 to the first one (the vehicle at rest before the log).
 
+**Second order** (:func:`fit_second_order`): a response that rings or rises late,
+
+    ÿ(t) + 2ζω ẏ(t) + ω² y(t) = ω² K u(t − L),                                          (I3)
+
+sampled exactly as (I2) — the state (y, ẏ) advanced by e^{AΔ} and the two held inputs of a sample
+(before and after the fractional dead time ε) by the integrals of e^{As}B (:func:`_second_order_maps`)
+— from y(0) = ŷ₀ at rest (ẏ(0) = 0).
+
 **The fit** (:func:`fit_first_order`).  Least squares on (I2): for every whole delay n up to
 ``max_delay_s`` the equation-error regression of y[k+1] on (y[k], u[k−n], u[k−n−1]) gives a
 starting point; from the best few, the output error Σ_k (y[k] − ŷ[k])² of the simulated (I2) is
@@ -22,6 +30,26 @@ minimised over (τ, K, L, ŷ[0]) (``scipy.optimize.least_squares``, bounds τ > 
 ``max_delay_s``).  ``delay=False`` fixes L = 0: the model of an inner-loop-aware NMPC without dead
 time, and what the TOML snippet reports.  The fit reports τ, K, L, R² = 1 − Σ(y − ŷ)²/Σ(y − ȳ)²
 of the simulated response and the root-mean-square residual.
+
+**Which order the log supports** (:func:`identify_log`).  Both orders are fitted by their output
+error; the second order is chosen when (a) its Bayesian information criterion
+BIC = n ln(RSS/n) + p ln n (p = 4 parameters for (I1) with dead time, 5 for (I3)) is lower by more
+than 10 — "very strong" evidence on Kass & Raftery's scale — and (b) its residual RMS is at least
+10 % smaller: a better fit that matters, not one that only absorbs noise.  The first order is
+nested in the second (ζ → ∞ with ω/2ζ → 1/τ), so on a first-order log the two fit alike and the
+first order wins by its smaller p.  The reported choice is the order the data support; the snippet
+uses it when the package's prediction model (:class:`~thrust_nmpc.model.inner_loop.InnerLoop`)
+accepts an ``order`` key, and says so otherwise.
+
+**Refused fits** (:func:`check_fit`).  A fit that cannot describe an inner loop is an error naming
+the axis, the values and what to check, never a snippet: a time constant at the fit's bound or
+longer than the log (the response does not settle: wrong columns, a drifting signal), a gain that
+is not positive or far from 1 (0.25-4: units of command and response differ, or the columns are
+swapped), a natural frequency at its bounds.  **Alignment**: a log whose response column holds the
+value *after* the row's command acted (one sample late relative to the convention below, as the
+package's simulated plant logged before this version) makes the response lead its command; the
+fit detects it (the first-order fit of the response shifted back by one row leaves less than a
+quarter of the residual and explains > 90 %), shifts the response and says so (``lead_samples``).
 
 **The log** (:func:`identify`): a table with a time column ``t`` [s], uniformly sampled, and per
 axis a command and a measured column — roll ``phi_cmd`` / ``phi_meas``, pitch ``theta_cmd`` /
@@ -38,13 +66,15 @@ of the commanded change and the final fraction reached.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
+from .. import checks
 from ..errors import ParameterError
 
 AXES = {
@@ -52,21 +82,25 @@ AXES = {
     "pitch": (("theta_cmd", "theta"), ("theta_meas", "theta_true")),
     "thrust": (("T_cmd", "T"), ("T_meas", "T_true")),
 }
-ANGLE_AXES = ("roll", "pitch")
 MIN_SAMPLES = 10
 SNIPPET_TABLE = "inner_loop"
+#: order choice (module doc): BIC lower by more than this, and residual RMS smaller by this factor
+BIC_MARGIN, RMS_GAIN = 10.0, 0.9
+#: plausible gains of an inner loop (module doc: refused fits)
+GAIN_RANGE = (0.25, 4.0)
+TAU_MAX = 1e3
 
 
 @dataclass(frozen=True)
 class AxisFit:
-    """First-order fit (I1) of one axis.
+    """A fit of one axis: first order (I1) or second order (I3).
 
     Attributes
     ----------
     axis : str
         ``"roll"``, ``"pitch"`` or ``"thrust"``.
     tau : float
-        Time constant τ [s].
+        Time constant τ [s] of (I1) (NaN for order 2).
     gain : float
         Steady-state gain K (response / command).
     delay : float
@@ -81,6 +115,14 @@ class AxisFit:
         The log's sampling period Δ [s].
     command, response : str
         The log columns used.
+    order : int
+        1 (I1) or 2 (I3).
+    zeta, omega : float
+        Damping ratio and natural frequency [rad/s] of (I3) (NaN for order 1).
+    bic : float
+        n ln(RSS/n) + p ln n of the fit (p its number of parameters).
+    lead_samples : int
+        1 when the log's response led its command by a sample and was shifted back (module doc).
     """
 
     axis: str
@@ -93,6 +135,24 @@ class AxisFit:
     sample_s: float
     command: str = ""
     response: str = ""
+    order: int = 1
+    zeta: float = float("nan")
+    omega: float = float("nan")
+    bic: float = float("nan")
+    lead_samples: int = 0
+
+    @property
+    def t63(self) -> float:
+        """The model's time to 63 % of a step [s], dead time included."""
+        if self.order == 1:
+            return self.delay + self.tau
+        from ..simulation.plant import second_order_t63
+        return self.delay + second_order_t63(self.zeta, self.omega)
+
+    def describe(self) -> str:
+        core = (f"tau = {self.tau:.4f} s" if self.order == 1 else
+                f"omega = {self.omega:.2f} rad/s, zeta = {self.zeta:.3f}")
+        return f"{core}, gain = {self.gain:.4f}, L = {self.delay:.4f} s, R² = {self.r2:.4f}, 63 % at {self.t63:.3f} s"
 
 
 # ---------------------------------------------------------------- the model (I2)
@@ -114,6 +174,64 @@ def simulate_first_order(u, y0: float, tau: float, gain: float, delay: float, dt
     w = b0 * padded[1:m + 1] + b1 * padded[:m]        # w[k] = b0 u[k-n] + b1 u[k-n-1]
     z, _ = lfilter([1.0], [1.0, -a], w, zi=[a * y0])  # z[k] = ŷ[k+1]
     return np.r_[y0, z[:-1]]
+
+
+def _expm2(A: np.ndarray, h: float) -> np.ndarray:
+    """e^{Ah} of a real 2 × 2 matrix in closed form: e^{sh} (c(qh) I + S(qh) (A − sI)) with
+    s = tr A / 2, q² = s² − det A, (c, S) = (cosh, sinh/q), (cos, sin/q) or their limits."""
+    s = 0.5 * (A[0, 0] + A[1, 1])
+    q2 = s * s - (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0])
+    x = q2 * h * h
+    if abs(x) < 1e-8:                               # series: cosh(qh) = 1 + x/2, sinh(qh)/q = h(1 + x/6)
+        c, S = 1.0 + 0.5 * x, h * (1.0 + x / 6.0)
+    elif q2 > 0:
+        q = math.sqrt(q2)
+        c, S = math.cosh(q * h), math.sinh(q * h) / q
+    else:
+        q = math.sqrt(-q2)
+        c, S = math.cos(q * h), math.sin(q * h) / q
+    return math.exp(s * h) * (c * np.eye(2) + S * (A - s * np.eye(2)))
+
+
+def _second_order_maps(zeta: float, omega: float, gain: float, delay: float, dt: float):
+    """(n, Φ, Γ₀, Γ₁) of (I3) sampled every dt with L = n dt + ε: z[k+1] = Φ z[k] + Γ₀ u[k−n] +
+    Γ₁ u[k−n−1], z = (y, ẏ); the held-input integrals ∫_0^h e^{As} ds B = A⁻¹(e^{Ah} − I)B."""
+    n = int(math.floor(delay / dt + 1e-12))
+    eps = delay - n * dt
+    w2 = omega * omega
+    A = np.array([[0.0, 1.0], [-w2, -2.0 * zeta * omega]])
+    B = np.array([0.0, w2 * gain])
+    A_inv = np.array([[-2.0 * zeta / omega, -1.0 / w2], [1.0, 0.0]])
+
+    def zoh(h):                                   # (e^{Ah}, ∫_0^h e^{As} ds B)
+        E = _expm2(A, h)
+        return E, A_inv @ ((E - np.eye(2)) @ B)
+    Phi, _ = zoh(dt)
+    Ea, Ga = zoh(dt - eps)                        # the input of k−n over the last dt − ε
+    _, Gb = zoh(eps)                              # the input of k−n−1 over the first ε
+    return n, Phi, Ga, Ea @ Gb
+
+
+def simulate_second_order(u, y0: float, zeta: float, omega: float, gain: float, delay: float, dt: float) -> np.ndarray:
+    """ŷ[0..len(u)-1] of (I3) from (ŷ, ŷ') = (y0, 0) under the held commands ``u`` (u before the
+    first sample = u[0])."""
+    u = np.asarray(u, float)
+    n, Phi, G0, G1 = _second_order_maps(zeta, omega, gain, delay, dt)
+    m = len(u)
+    padded = np.r_[np.full(n + 1, u[0]), u]          # padded[j + n + 1] = u[j]
+    # y[k] = C z[k]: the transfer functions of the two input paths share the denominator of Φ
+    den = np.array([1.0, -np.trace(Phi), np.linalg.det(Phi)])
+    adj = np.array([[Phi[1, 1], -Phi[0, 1]], [-Phi[1, 0], Phi[0, 0]]])      # adj(zI − Φ) = zI − adj(Φ)
+    # C (zI − Φ)^{-1} G = (C G z − C adj(Φ) G) / det(zI − Φ)
+    num0 = np.array([0.0, G0[0], -(adj @ G0)[0]])
+    num1 = np.array([0.0, G1[0], -(adj @ G1)[0]])
+    forced = lfilter(num0, den, padded[1:m + 1]) + lfilter(num1, den, padded[:m])   # u[k−n], u[k−n−1]
+    # the free response from (y0, 0) obeys the same recursion: y[0] = y0, y[1] = (Φ z0)[0]
+    x = np.zeros(m)
+    x[0] = y0
+    if m > 1:
+        x[1] = Phi[0, 0] * y0 - np.trace(Phi) * y0     # y[1] − tr Φ · y[0] (den = [1, −tr Φ, det Φ])
+    return lfilter([1.0], den, x) + forced
 
 
 def _arx_start(u, y, n: int, dt: float, delay: bool):
@@ -144,9 +262,7 @@ def excited(u) -> bool:
     return bool(np.ptp(u) > 1e-12 * max(1.0, float(np.max(np.abs(u)))))
 
 
-def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.1, axis: str = "",
-                    command: str = "", response: str = "") -> AxisFit:
-    """Fit (I1) to the commands ``u`` and responses ``y`` sampled every ``dt`` (module doc)."""
+def _check_inputs(u, y, dt, max_delay_s, axis, command, response):
     u, y = np.asarray(u, float), np.asarray(y, float)
     if u.shape != y.shape or u.ndim != 1:
         raise ParameterError(f"{axis or 'fit'}: command and response must be 1-D arrays of one length")
@@ -154,16 +270,27 @@ def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.
         raise ParameterError(f"{axis or 'fit'}: {len(u)} samples; at least {MIN_SAMPLES} are needed")
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
         raise ParameterError(f"{axis or 'fit'}: the command and response must be finite")
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ParameterError(f"dt={dt!r} must be a positive number")
-    if not (max_delay_s >= 0 and math.isfinite(max_delay_s)):
-        raise ParameterError(f"max_delay_s={max_delay_s!r} must be a number >= 0")
+    checks.number("dt", dt, low=0.0, low_open=True)
+    checks.number("max_delay_s", max_delay_s, low=0.0)
     label = f"{axis} ({command})" if axis else "the command"
     if not excited(u):
         raise ParameterError(f"{label} never changes: a log needs command changes (e.g. steps) to identify from")
     ss = float(np.sum((y - y.mean()) ** 2))
     if ss <= 0.0:
         raise ParameterError(f"{axis or 'the response'} ({response}) never changes: nothing to fit")
+    return u, y, ss
+
+
+def _bic(res: np.ndarray, p: int) -> float:
+    n = len(res)
+    rss = max(float(np.sum(res**2)), 1e-300 * n)
+    return float(n * math.log(rss / n) + p * math.log(n))
+
+
+def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.1, axis: str = "",
+                    command: str = "", response: str = "") -> AxisFit:
+    """Fit (I1) to the commands ``u`` and responses ``y`` sampled every ``dt`` (module doc)."""
+    u, y, ss = _check_inputs(u, y, dt, max_delay_s, axis, command, response)
     max_delay_s = max_delay_s if delay else 0.0
     n_max = min(int(math.floor(max_delay_s / dt + 1e-9)), len(u) - 3)
 
@@ -180,7 +307,7 @@ def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.
         starts = [(math.inf, np.array([dt, float(np.mean(y) / np.mean(u)) if np.mean(u) else 1.0, 0.0, y[0]]))]
     starts.sort(key=lambda c: c[0])
     lo = np.array([dt * 1e-3, -np.inf, 0.0, -np.inf])
-    hi = np.array([1e3, np.inf, max(max_delay_s, 1e-15), np.inf])
+    hi = np.array([TAU_MAX, np.inf, max(max_delay_s, 1e-15), np.inf])
     best = None
     for _, p in starts[:3]:
         p = np.clip(p, lo, hi)
@@ -191,7 +318,78 @@ def fit_first_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.
     res = best.fun
     return AxisFit(axis=axis, tau=float(tau), gain=float(gain), delay=float(L) if delay else 0.0,
                    r2=float(1.0 - np.sum(res**2) / ss), rmse=float(np.sqrt(np.mean(res**2))),
-                   samples=len(u), sample_s=float(dt), command=command, response=response)
+                   samples=len(u), sample_s=float(dt), command=command, response=response, order=1,
+                   bic=_bic(res, 4 if delay else 3))
+
+
+def fit_second_order(u, y, dt: float, delay: bool = True, max_delay_s: float = 0.1, axis: str = "",
+                     command: str = "", response: str = "", start: AxisFit | None = None) -> AxisFit:
+    """Fit (I3) to the commands ``u`` and responses ``y`` sampled every ``dt`` by output error over
+    (ω, ζ, K, L, ŷ₀), from starts that match the 63 % time of the first-order fit ``start``
+    (computed when not given) for several ζ (module doc)."""
+    from ..simulation.plant import second_order_omega
+    u, y, ss = _check_inputs(u, y, dt, max_delay_s, axis, command, response)
+    max_delay_s = max_delay_s if delay else 0.0
+    if start is None:
+        start = fit_first_order(u, y, dt, delay=delay, max_delay_s=max_delay_s)
+    w_lo, w_hi = 0.05 / (len(u) * dt), 20.0 / dt
+    lo = np.array([w_lo, 0.05, -np.inf, 0.0, -np.inf])
+    hi = np.array([w_hi, 10.0, np.inf, max(max_delay_s, 1e-15), np.inf])
+
+    def residual(p):
+        return simulate_second_order(u, p[4], p[1], p[0], p[2], p[3], dt) - y
+
+    tau0 = min(max(start.tau, dt * 0.05), 50.0 * len(u) * dt)
+    candidates = []                               # starts matching the first-order 63 % time, best two refined
+    for zeta in (0.3, 0.5, 0.7, 1.0, 1.5, 3.0):
+        for L0 in sorted({0.0, min(start.delay, max_delay_s)}):
+            t63 = max(tau0 + start.delay - L0, 0.05 * dt)
+            p = np.clip([second_order_omega(zeta, t63), zeta, start.gain, L0, y[0]], lo, hi)
+            candidates.append((float(np.sum(residual(p) ** 2)), p))
+    candidates.sort(key=lambda c: c[0])
+    best = None
+    for _, p in candidates[:2]:
+        sol = least_squares(residual, p, bounds=(lo, hi), x_scale=[1.0 / dt, 0.5, 1.0, dt, 1.0])
+        if best is None or sol.cost < best.cost:
+            best = sol
+    w, zeta, gain, L, _ = best.x
+    res = best.fun
+    return AxisFit(axis=axis, tau=float("nan"), gain=float(gain), delay=float(L) if delay else 0.0,
+                   r2=float(1.0 - np.sum(res**2) / ss), rmse=float(np.sqrt(np.mean(res**2))), samples=len(u),
+                   sample_s=float(dt), command=command, response=response, order=2, zeta=float(zeta),
+                   omega=float(w), bic=_bic(res, 5 if delay else 4))
+
+
+def check_fit(f: AxisFit, duration_s: float) -> None:
+    """Refuse a fit that cannot describe an inner loop (module doc) with a ParameterError naming
+    the axis, the value and what to check."""
+    where = f"axis {f.axis} ({f.command} -> {f.response})"
+    if f.order == 1 and (f.tau >= 0.5 * TAU_MAX or f.tau > 10.0 * duration_s):
+        raise ParameterError(f"{where}: the fitted time constant {f.tau:.4g} s is longer than the log "
+                             f"({duration_s:.3g} s) can tell: the response does not settle (a drifting signal, "
+                             "the wrong columns, or a response that is not the command's); refusing the fit")
+    if f.order == 2 and (f.omega * duration_s < 0.2 or f.omega * f.sample_s > 19.0):
+        raise ParameterError(f"{where}: the fitted natural frequency {f.omega:.4g} rad/s is at the edge of what "
+                             f"{f.samples} samples every {f.sample_s:g} s can tell; refusing the fit")
+    if not (GAIN_RANGE[0] <= f.gain <= GAIN_RANGE[1]):
+        raise ParameterError(f"{where}: the fitted gain {f.gain:.4g} is {'not positive' if f.gain <= 0 else 'far from 1'}"
+                             f" (an inner loop's is near 1; allowed {GAIN_RANGE[0]:g}-{GAIN_RANGE[1]:g}): check that "
+                             "command and response have the same unit (rad, deg, m/s²) and are not swapped; "
+                             "refusing the fit")
+
+
+def lead_samples(u, y, dt: float) -> int:
+    """1 when the response leads its command by one sample (module doc), else 0."""
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    if len(u) < MIN_SAMPLES + 1 or not excited(u[1:]):
+        return 0
+    try:
+        a = fit_first_order(u, y, dt, delay=False)
+        b = fit_first_order(u[1:], y[:-1], dt, delay=False)
+    except ParameterError:
+        return 0
+    ra, rb = a.rmse ** 2 * a.samples, b.rmse ** 2 * b.samples
+    return int(rb < 0.25 * ra and b.r2 > 0.9)
 
 
 # ---------------------------------------------------------------- the log
@@ -232,8 +430,10 @@ def prepare_log(df: pd.DataFrame, axes=None) -> tuple[pd.DataFrame, float, dict[
         a = missing[0]
         raise ParameterError(f"axis {a}: the log needs a command column ({' or '.join(AXES[a][0])}) and a "
                              f"response column ({' or '.join(AXES[a][1])})")
+    if not len(df):
+        raise ParameterError("the log has a header but no rows")
     cols = ["t"] + [c for a in wanted for c in found[a]]
-    data = df[cols].apply(pd.to_numeric, errors="coerce")
+    data = df[cols].apply(pd.to_numeric, errors="coerce").astype(float)
     for c in cols:
         nonnum = df[c].notna() & data[c].isna()
         if nonnum.any():
@@ -246,8 +446,8 @@ def prepare_log(df: pd.DataFrame, axes=None) -> tuple[pd.DataFrame, float, dict[
     for c in cols:
         bad_rows = np.flatnonzero(~np.isfinite(data[c].to_numpy()))
         if bad_rows.size:
-            raise ParameterError(f"column {c!r} is NaN or infinite at row {int(bad_rows[0])} "
-                                 f"({bad_rows.size} row(s)); clean the log or cut it")
+            raise ParameterError(f"column {c!r} is blank, NaN or infinite at row {int(bad_rows[0])} "
+                                 f"(CSV line {int(bad_rows[0]) + 2}; {bad_rows.size} row(s)); clean the log or cut it")
     if len(data) < MIN_SAMPLES:
         raise ParameterError(f"the log is too short: {len(data)} usable rows; at least {MIN_SAMPLES} are needed")
     t = data["t"].to_numpy()
@@ -261,27 +461,196 @@ def prepare_log(df: pd.DataFrame, axes=None) -> tuple[pd.DataFrame, float, dict[
     return data.reset_index(drop=True), dt, {a: found[a] for a in wanted}
 
 
+def _moving(data, found, axes):
+    if axes is not None:
+        return found
+    moving = {a: cm for a, cm in found.items() if excited(data[cm[0]].to_numpy())}
+    if not moving:
+        raise ParameterError(f"no command of the log changes ({', '.join(c for c, _ in found.values())}): "
+                             "a log needs command changes (e.g. steps) to identify from")
+    return moving
+
+
 def identify(df: pd.DataFrame, axes=None, delay: bool = True, max_delay_s: float = 0.1) -> dict[str, AxisFit]:
     """Fit (I1) to every axis of the log ``df`` that has its columns and whose command changes
-    (or to ``axes``, each required to be fittable).  τ, K and L do not depend on the unit of the
-    angles (rad or deg); the RMSE is in the log's unit."""
+    (or to ``axes``, each required to be fittable), after the alignment check; implausible fits
+    are refused (:func:`check_fit`).  τ, K and L do not depend on the unit of the angles (rad or
+    deg); the RMSE is in the log's unit."""
+    return {a: r.first_delay if delay else r.first for a, r in identify_log(df, axes, max_delay_s).axes.items()}
+
+
+# ---------------------------------------------------------------- every fit of a log, and the order
+@dataclass(frozen=True)
+class AxisReport:
+    """The fits of one axis: first order without and with dead time, second order with dead time
+    (and without: ``second``), and the order the log supports (module doc)."""
+
+    first: AxisFit
+    first_delay: AxisFit
+    second: AxisFit
+    second_delay: AxisFit
+    order: int
+    reason: str
+
+    def chosen(self, delay: bool) -> AxisFit:
+        """The fit of the supported order, with or without dead time."""
+        if self.order == 2:
+            return self.second_delay if delay else self.second
+        return self.first_delay if delay else self.first
+
+
+def choose_order(first: AxisFit, second: AxisFit) -> tuple[int, str]:
+    """Order 2 when its BIC is lower by more than :data:`BIC_MARGIN` and its RMS residual smaller
+    by :data:`RMS_GAIN` (module doc); with the reason in words."""
+    d = first.bic - second.bic
+    better = second.rmse <= RMS_GAIN * first.rmse
+    if d > BIC_MARGIN and better:
+        return 2, f"order 2: BIC lower by {d:.1f} (> {BIC_MARGIN:g}), RMS residual {second.rmse / first.rmse:.0%} of order 1's"
+    why = (f"order 2's BIC is {'higher' if d < 0 else 'lower'} by {abs(d):.1f} (needs lower by > {BIC_MARGIN:g})"
+           if d <= BIC_MARGIN else
+           f"order 2's RMS residual is {second.rmse / first.rmse:.0%} of order 1's (needs <= {RMS_GAIN:.0%})")
+    return 1, f"order 1: {why}"
+
+
+@dataclass(frozen=True)
+class IdentificationReport:
+    """Every fit of a log (:func:`identify_log`): per axis an :class:`AxisReport`, the log's
+    period and length, and the alignment notes."""
+
+    axes: dict
+    sample_s: float
+    samples: int
+    notes: tuple = ()
+
+    def summary(self) -> dict:
+        """Flat values (the flight matrix's columns): per axis the order, the chosen fit's 63 % time,
+        and the first-order τ and gain without dead time."""
+        out = {}
+        for a, r in self.axes.items():
+            out[f"{a}_order"] = r.order
+            out[f"{a}_tau"] = r.first.tau
+            out[f"{a}_gain"] = r.first.gain
+            out[f"{a}_t63"] = r.chosen(True).t63
+            out[f"{a}_r2"] = r.first.r2
+        return out
+
+    def written(self, accepted: set | None = None) -> tuple[dict, list[str]]:
+        """The fit written per axis, and the notes: the supported order where the prediction model
+        accepts it (``accepted``: its ``[inner_loop]`` keys; default the package's
+        :class:`~thrust_nmpc.model.inner_loop.InnerLoop`), dead times where it accepts them."""
+        if accepted is None:
+            from ..model.inner_loop import InnerLoop
+            accepted = {f.name for f in fields(InnerLoop)}
+        with_delay = "delay_attitude" in accepted
+        notes = []
+        att = [self.axes[a] for a in ("roll", "pitch") if a in self.axes]
+        order2 = bool(att) and all(r.order == 2 for r in att) and "order" in accepted
+        if att and any(r.order == 2 for r in att) and not order2:
+            notes.append("the log supports a second-order attitude response, but "
+                         + ("not on both axes" if "order" in accepted else
+                            "this version's prediction model is first order ([inner_loop] has no 'order')")
+                         + ": the first-order fit is written")
+        used = {}
+        for a, r in self.axes.items():
+            if order2 and a != "thrust":
+                used[a] = r.second_delay if with_delay else r.second
+            else:
+                used[a] = r.first_delay if with_delay else r.first
+        return used, notes
+
+    def inner_loop(self, accepted: set | None = None) -> tuple[dict, list[str]]:
+        """The ``[inner_loop]`` values to write (keys of the vehicle files) and the notes (:meth:`written`)."""
+        used, notes = self.written(accepted)
+        values = {}
+        if any(f.order == 2 for f in used.values()):
+            values["order"] = 2
+        att_delays = []
+        for a, f in used.items():
+            if f.order == 2:
+                values[f"omega_{a}"], values[f"zeta_{a}"] = round(f.omega, 3), round(f.zeta, 4)
+            else:
+                values[f"tau_{a}"] = round(f.tau, 4)
+            values[f"gain_{a}"] = round(f.gain, 4)
+        if accepted is None:
+            from ..model.inner_loop import InnerLoop
+            accepted = {f.name for f in fields(InnerLoop)}
+        if "delay_attitude" in accepted:
+            for a, f in used.items():
+                if a == "thrust":
+                    values["delay_thrust"] = round(f.delay, 4)
+                else:
+                    att_delays.append(f.delay)
+            if att_delays:                              # one dead time for roll and pitch: their mean
+                values["delay_attitude"] = round(float(np.mean(att_delays)), 4)
+        return values, notes
+
+    def snippet(self, source: str = "", accepted: set | None = None) -> str:
+        """The ``[inner_loop]`` table to paste into a vehicle file (with the fits as comments)."""
+        values, notes = self.inner_loop(accepted)
+        lines = [f"# inner loop identified by thrust-nmpc identify{(' from ' + source) if source else ''} "
+                 f"({self.samples} samples every {self.sample_s:g} s)"]
+        lines += [f"# note: {n}" for n in (*self.notes, *notes)]
+        lines.append(f"[{SNIPPET_TABLE}]")
+        for k, v in values.items():
+            lines.append(f"{k} = {v}")
+        lines.append("# the fits (order the log supports, and why):")
+        for a, r in self.axes.items():
+            lines.append(f"#   {a}: {r.reason}")
+            for label, f in (("order 1", r.first), ("order 1 + dead time", r.first_delay),
+                             ("order 2 + dead time", r.second_delay)):
+                lines.append(f"#     {label}: {f.describe()}")
+        return "\n".join(lines) + "\n"
+
+
+def identify_log(df: pd.DataFrame, axes=None, max_delay_s: float = 0.1, order: str = "auto") -> IdentificationReport:
+    """Every fit of the log ``df`` (module doc): per axis the first-order fits without and with
+    dead time, the second-order fits, the order the log supports (``order="auto"``; ``"1"`` or
+    ``"2"`` impose it), after the alignment check; implausible fits are refused."""
+    checks.choice("order", str(order), ("auto", "1", "2"))
+    checks.number("max_delay_s", max_delay_s, low=0.0)
     data, dt, found = prepare_log(df, axes)
-    if axes is None:
-        moving = {a: cm for a, cm in found.items() if excited(data[cm[0]].to_numpy())}
-        if not moving:
-            raise ParameterError(f"no command of the log changes ({', '.join(c for c, _ in found.values())}): "
-                                 "a log needs command changes (e.g. steps) to identify from")
-        found = moving
-    out = {}
+    found = _moving(data, found, axes)
+    duration = dt * len(data)
+    out, notes = {}, []
     for axis, (c, m) in found.items():
-        out[axis] = fit_first_order(data[c].to_numpy(), data[m].to_numpy(), dt, delay=delay,
-                                    max_delay_s=max_delay_s, axis=axis, command=c, response=m)
-    return out
+        u, y = data[c].to_numpy(), data[m].to_numpy()
+        lead = lead_samples(u, y, dt)
+        if lead:
+            notes.append(f"axis {axis}: the response column {m!r} leads its command {c!r} by one sample (row k "
+                         "holds the response at t_(k+1), after row k's command acted); it was shifted back one row")
+            u, y = u[1:], y[:-1]
+        kw = dict(axis=axis, command=c, response=m)
+        f1 = replace_lead(fit_first_order(u, y, dt, delay=False, **kw), lead)
+        f1d = replace_lead(fit_first_order(u, y, dt, delay=True, max_delay_s=max_delay_s, **kw), lead)
+        f2 = replace_lead(fit_second_order(u, y, dt, delay=False, start=f1, **kw), lead)
+        f2d = replace_lead(fit_second_order(u, y, dt, delay=True, max_delay_s=max_delay_s, start=f1d, **kw), lead)
+        for f in (f1, f1d):
+            check_fit(f, duration)
+        if order == "auto":
+            chosen, reason = choose_order(f1d, f2d)
+        else:
+            chosen, reason = int(order), f"order {order}: imposed (--order)"
+        if chosen == 2:
+            try:
+                check_fit(f2d, duration)
+                check_fit(f2, duration)
+            except ParameterError as exc:
+                if order == "2":
+                    raise
+                chosen, reason = 1, f"order 1: the second-order fit is refused ({exc})"
+        out[axis] = AxisReport(f1, f1d, f2, f2d, chosen, reason)
+    return IdentificationReport(out, dt, len(data), tuple(notes))
+
+
+def replace_lead(f: AxisFit, lead: int) -> AxisFit:
+    from dataclasses import replace
+    return replace(f, lead_samples=int(lead))
 
 
 def toml_snippet(fits: dict[str, AxisFit], source: str = "", dead_time: dict[str, AxisFit] | None = None) -> str:
-    """The ``[inner_loop]`` table of ``fits`` (keys ``tau_<axis>``, ``gain_<axis>``) to paste into a
-    vehicle or scenario file; ``dead_time`` fits (with L) are added as comments."""
+    """The ``[inner_loop]`` table of first-order ``fits`` (keys ``tau_<axis>``, ``gain_<axis>``);
+    ``dead_time`` fits (with L) are added as comments.  (:meth:`IdentificationReport.snippet` also
+    chooses the order.)"""
     lines = [f"# inner loop identified by thrust-nmpc identify{(' from ' + source) if source else ''}: first-order "
              "response (I1) without dead time", f"[{SNIPPET_TABLE}]"]
     for axis, f in fits.items():
@@ -292,6 +661,63 @@ def toml_snippet(fits: dict[str, AxisFit], source: str = "", dead_time: dict[str
         lines += [f"#   {a}: tau = {f.tau:.4f} s, gain = {f.gain:.4f}, L = {f.delay:.4f} s, R² = {f.r2:.4f}"
                   for a, f in dead_time.items()]
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- identify, then fly: the files
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def write_identified(report: IdentificationReport, folder, scenarios=("experiment-nmpc-t", "experiment-u-nmpc"),
+                     vehicle=None, source: str = "", accepted: set | None = None) -> dict:
+    """Write the files to fly with the identified inner loop into ``folder``: ``vehicle.toml`` (the
+    scenarios' vehicle file, or ``vehicle``, as its ``base``, with the identified ``[inner_loop]``)
+    and one scenario file per ``scenarios`` entry (``<name>.toml``: the scenario as its ``base``,
+    its design's vehicle replaced, the design's own ``[inner_loop]`` overrides replaced too when it
+    has some).  Every file is loaded back (a failed certificate is an error).  Returns
+    ``{"vehicle": path, "scenarios": [paths], "inner_loop": values, "notes": [...]}``."""
+    from ..io.scenarios import load_scenario, scenario_path
+    from ..io.toml_files import read_toml
+    from ..io.designs import load_vehicle
+    from ..io.resources import locate
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    values, notes = report.inner_loop(accepted)
+    paths = [Path(scenario_path(s)).resolve() for s in scenarios]
+    tables = [read_toml(p) for p in paths]
+    if vehicle is None:
+        bases = {str(t.get("design", {}).get("vehicle")) for t in tables}
+        if len(bases) != 1 or "None" in bases:
+            raise ParameterError(f"scenarios {list(scenarios)} do not share one vehicle file ({sorted(bases)}): "
+                                 "give the vehicle to start from")
+        base_vehicle = Path(bases.pop())
+    else:
+        base_vehicle = Path(locate(vehicle, "models", "vehicle file")).resolve()
+    body = [f"# written by thrust-nmpc identify{(' from ' + source) if source else ''}: {base_vehicle.name} with the "
+            "identified inner loop", *[f"# note: {n}" for n in (*report.notes, *notes)],
+            f"base = {_toml_value(str(base_vehicle))}", f"[{SNIPPET_TABLE}]"]
+    body += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+    vpath = folder / "vehicle.toml"
+    vpath.write_text("\n".join(body) + "\n")
+    load_vehicle(vpath)
+    written = []
+    for p, t in zip(paths, tables):
+        lines = [f"# written by thrust-nmpc identify{(' from ' + source) if source else ''}: {p.name} flown with the "
+                 f"identified inner loop of {vpath.name}", f"base = {_toml_value(str(p))}",
+                 f"name = {_toml_value(str(t.get('name', p.stem)) + ' (identified)')}", "[design]",
+                 f"vehicle = {_toml_value(str(vpath.resolve()))}"]
+        if isinstance(t.get("design", {}).get("inner_loop"), dict):
+            lines.append(f"[design.{SNIPPET_TABLE}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        out = folder / f"{p.stem}.toml"
+        out.write_text("\n".join(lines) + "\n")
+        load_scenario(out)
+        written.append(str(out))
+    return {"vehicle": str(vpath), "scenarios": written, "inner_loop": values, "notes": [*report.notes, *notes]}
 
 
 # ---------------------------------------------------------------- model-free step numbers

@@ -1,20 +1,32 @@
-"""``thrust-nmpc identify LOG.csv``: fit the inner loop (roll, pitch, thrust) from a flight log.
+"""``thrust-nmpc identify LOG.csv``: fit the inner loop (roll, pitch, thrust) from a flight log, and
+write the files to fly with it.
 
     thrust-nmpc identify flight.csv                       # every axis the log has
     thrust-nmpc identify flight.csv --axes roll pitch --out inner_loop.toml
-    thrust-nmpc identify out/experiment/experiment-u-nmpc.csv   # a closed-loop log (--plant rotorpy)
+    thrust-nmpc identify out/run/experiment-nmpc-t.csv --write out/identified   # vehicle + controller files
+    thrust-nmpc run out/identified/experiment-nmpc-t.toml --mode persistent      # ... and fly them
 
 The log (CSV) needs a time column ``t`` [s], uniformly sampled, and per axis a command and a
 measured column: ``phi_cmd``/``phi_meas``, ``theta_cmd``/``theta_meas`` [rad; degrees work too: τ and K do
 not depend on the unit, the residual is printed in the log's], ``T_cmd``/``T_meas`` [m/s²: thrust per mass]; a closed-loop log of the package
-works as it is (``phi``/``phi_true``, ...).  Each axis is fitted by least squares as the first-order
-response τ ẏ = −y + K u(t − L) (``thrust_nmpc/analysis/identification.py``), once with a dead time
-L (up to ``--max-delay``) and once without; the command prints τ, K, L, R² and the residual of
-both, and a TOML snippet (table ``[inner_loop]``, keys ``tau_roll``, ``gain_roll``, ``tau_pitch``,
-``gain_pitch``, ``tau_thrust``, ``gain_thrust``, from the fit without dead time) to paste into a
-vehicle or scenario file; ``--out FILE`` also writes the snippet there.  Exit code 0 when every
-fit explains the log (R² >= ``--min-r2``), 1 when one does not, 2 on a bad log (missing columns,
-too short, NaN, irregular time: the message names it).
+works as it is (``phi``/``phi_true``, ...: row k holds the response at t_k, before row k's command
+acts; a log whose response is one row late is detected and shifted, with a note).  Each axis is
+fitted by least squares as the first-order response τ ẏ = −y + K u(t − L), with and without the
+dead time L (up to ``--max-delay``), and as the second-order response ÿ + 2ζω ẏ + ω² y = ω² K u(t − L)
+(``thrust_nmpc/analysis/identification.py``); the command prints every fit, which order the log
+supports (information criterion, stated in the output) and a TOML snippet (table ``[inner_loop]``,
+the keys of the vehicle files: ``tau_roll``, ``gain_roll``, ..., ``order = 2`` with ``omega_roll``,
+``zeta_roll``, ... when the log supports it and the prediction model accepts it) to paste into a
+vehicle file; ``--out FILE`` also writes the snippet there.  ``--write DIR`` writes a ready vehicle
+file (``DIR/vehicle.toml``: the controllers' vehicle with the identified ``[inner_loop]``) and one
+controller file per ``--scenario`` (default the nominal Crazyflie pair, ``experiment-nmpc-t`` and
+``experiment-u-nmpc``) that flies with it; each is loaded back (certified) before the command
+returns.
+
+Exit code 0 when every fit explains the log (R² >= ``--min-r2``), 1 when one does not, 2 on a bad
+log (missing columns, too short, blank cells, irregular time) or a fit that cannot be an inner loop
+(a time constant longer than the log, a gain that is not positive or far from 1): the message
+names it.
 """
 
 from __future__ import annotations
@@ -26,23 +38,34 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
+from ..checks import cli_type, number
 from ..errors import ParameterError
-from .common import EXIT_FAILED, EXIT_OK, finite_float, output_file
+from .common import EXIT_FAILED, EXIT_OK, output_file
 
 AXIS_NAMES = ("roll", "pitch", "thrust")
+DEFAULT_SCENARIOS = ("experiment-nmpc-t", "experiment-u-nmpc")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("identify", help="fit the inner loop's time constants and gains from a log",
+    p = sub.add_parser("identify", help="fit the inner loop's time constants and gains from a log; write the files to fly with it",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", help="CSV log with t and, per axis, command and measured columns")
     p.add_argument("--axes", nargs="+", choices=AXIS_NAMES, default=None,
                    help="axes to fit (default: every axis whose columns the log has and whose command changes)")
-    p.add_argument("--max-delay", type=finite_float, default=0.1, metavar="SECONDS",
+    p.add_argument("--max-delay", type=cli_type(number, "--max-delay", low=0.0), default=0.1, metavar="SECONDS",
                    help="largest dead time L fitted [s] (default 0.1)")
-    p.add_argument("--min-r2", type=finite_float, default=0.9,
-                   help="exit 1 when a fit without dead time explains less than this (default 0.9)")
+    p.add_argument("--order", choices=["auto", "1", "2"], default="auto",
+                   help="model order of the roll/pitch snippet: auto (the one the log supports, default), 1 or 2")
+    p.add_argument("--min-r2", type=cli_type(number, "--min-r2", high=1.0), default=0.9,
+                   help="exit 1 when a written fit explains less than this (default 0.9)")
     p.add_argument("--out", default=None, help="also write the TOML snippet to this file")
+    p.add_argument("--write", default=None, metavar="DIR",
+                   help="write DIR/vehicle.toml and one controller file per --scenario, ready to fly")
+    p.add_argument("--scenario", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="FILE",
+                   help="controller (scenario) files to re-target with --write (default: experiment-nmpc-t "
+                        "experiment-u-nmpc)")
+    p.add_argument("--vehicle", default=None,
+                   help="vehicle file the written vehicle starts from (default: the scenarios' vehicle)")
     p.add_argument("--json", action="store_true", help="print the fits as JSON instead of text")
     p.set_defaults(func=run)
 
@@ -58,39 +81,60 @@ def _read(path: str):
         raise ParameterError(f"LOG {path}: not a readable CSV table ({exc})") from None
 
 
+def _print_fits(path: str, report) -> None:
+    print(f"{path}: {report.samples} samples every {report.sample_s:g} s; fits of tau y' = -y + K u(t - L) (order 1) "
+          "and y'' + 2 zeta omega y' + omega² y = omega² K u(t - L) (order 2); residual in the log's unit")
+    print(f"{'axis':7s} {'fit':20s} {'tau [s]':>8s} {'omega':>8s} {'zeta':>6s} {'gain K':>8s} {'L [s]':>7s} "
+          f"{'63 % [s]':>8s} {'R²':>7s} {'RMS':>9s}  columns")
+    for axis, r in report.axes.items():
+        for label, f in (("order 1", r.first), ("order 1 + dead time", r.first_delay),
+                         ("order 2", r.second), ("order 2 + dead time", r.second_delay)):
+            tau = f"{f.tau:8.4f}" if f.order == 1 else f"{'':8s}"
+            w = f"{f.omega:8.2f}" if f.order == 2 else f"{'':8s}"
+            z = f"{f.zeta:6.3f}" if f.order == 2 else f"{'':6s}"
+            print(f"{axis:7s} {label:20s} {tau} {w} {z} {f.gain:8.4f} {f.delay:7.4f} {f.t63:8.4f} {f.r2:7.4f} "
+                  f"{f.rmse:9.3g}  {f.command} -> {f.response}")
+        print(f"{'':7s} supported: {r.reason}")
+    print()
+
+
 def run(args) -> int:
-    from ..analysis.identification import identify, log_axes, toml_snippet
-    if args.max_delay < 0:
-        raise ParameterError(f"--max-delay {args.max_delay:g} must be >= 0")
+    from ..analysis.identification import identify_log, log_axes, write_identified
     df = _read(args.log)
-    with_delay = identify(df, axes=args.axes, delay=True, max_delay_s=args.max_delay)
-    plain = identify(df, axes=args.axes, delay=False)
-    skipped = [a for a in log_axes(df) if a not in plain]
+    report = identify_log(df, axes=args.axes, max_delay_s=args.max_delay, order=args.order)
+    skipped = [a for a in log_axes(df) if a not in report.axes]
     if skipped:
         print(f"note: axis {', '.join(skipped)} skipped: its command never changes in the log", file=sys.stderr)
-    snippet = toml_snippet(plain, source=Path(args.log).name, dead_time=with_delay)
+    for n in report.notes:
+        print(f"note: {n}", file=sys.stderr)
+    snippet = report.snippet(source=Path(args.log).name)
     if args.out:
-        out = output_file(args.out)
-        out.write_text(snippet)
+        output_file(args.out).write_text(snippet)
+    written = None
+    if args.write:
+        written = write_identified(report, args.write, scenarios=args.scenario, vehicle=args.vehicle,
+                                   source=Path(args.log).name)
+    values, _ = report.inner_loop()
     if args.json:
-        print(json.dumps({"without_dead_time": {a: asdict(f) for a, f in plain.items()},
-                          "with_dead_time": {a: asdict(f) for a, f in with_delay.items()}}, indent=1))
+        print(json.dumps({"sample_s": report.sample_s, "samples": report.samples, "notes": list(report.notes),
+                          "inner_loop": values, "written": written,
+                          "axes": {a: {"order": r.order, "reason": r.reason, "first": asdict(r.first),
+                                       "first_delay": asdict(r.first_delay), "second": asdict(r.second),
+                                       "second_delay": asdict(r.second_delay)} for a, r in report.axes.items()}},
+                         indent=1, default=float))
     else:
-        any_fit = next(iter(plain.values()))
-        print(f"{args.log}: {any_fit.samples} samples every {any_fit.sample_s:g} s; first-order fits "
-              "tau y' = -y + K u(t - L) (residual in the log's unit: rad or deg, m/s² for thrust)")
-        print(f"{'axis':7s} {'fit':14s} {'tau [s]':>8s} {'gain K':>8s} {'L [s]':>7s} {'R²':>7s}  {'RMS residual':>12s}  columns")
-        for axis in plain:
-            for label, f in (("no dead time", plain[axis]), ("dead time", with_delay[axis])):
-                print(f"{axis:7s} {label:14s} {f.tau:8.4f} {f.gain:8.4f} {f.delay:7.4f} {f.r2:7.4f}  "
-                      f"{f.rmse:12.3g}  {f.command} -> {f.response}")
-        print()
+        _print_fits(args.log, report)
         print(snippet, end="")
         if args.out:
             print(f"(snippet written to {args.out})", file=sys.stderr)
-    poor = [a for a, f in plain.items() if not (math.isfinite(f.r2) and f.r2 >= args.min_r2)]
+        if written:
+            print(f"\nwritten: {written['vehicle']}")
+            for s in written["scenarios"]:
+                print(f"written: {s}    fly it: thrust-nmpc run {s} --mode persistent")
+    used, _ = report.written()
+    poor = [a for a, f in used.items() if not (math.isfinite(f.r2) and f.r2 >= args.min_r2)]
     if poor:
-        print(f"warning: the first-order model explains less than R² = {args.min_r2:g} of axis "
+        print(f"warning: the fitted model explains less than R² = {args.min_r2:g} of axis "
               f"{', '.join(poor)}: check the log (excitation, units, columns) before using the fit", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
