@@ -83,6 +83,8 @@ AXES = {
     "thrust": (("T_cmd", "T"), ("T_meas", "T_true")),
 }
 MIN_SAMPLES = 10
+#: a fit that explains less of its axis is not written (``thrust-nmpc identify --min-r2``)
+MIN_R2 = 0.9
 SNIPPET_TABLE = "inner_loop"
 #: order choice (module doc): BIC lower by more than this, and residual RMS smaller by this factor
 BIC_MARGIN, RMS_GAIN = 10.0, 0.9
@@ -534,10 +536,12 @@ class IdentificationReport:
             out[f"{a}_r2"] = r.first.r2
         return out
 
-    def written(self, accepted: set | None = None) -> tuple[dict, list[str]]:
+    def written(self, accepted: set | None = None, min_r2: float = MIN_R2) -> tuple[dict, list[str]]:
         """The fit written per axis, and the notes: the supported order where the prediction model
         accepts it (``accepted``: its ``[inner_loop]`` keys; default the package's
-        :class:`~thrust_nmpc.model.inner_loop.InnerLoop`), dead times where it accepts them."""
+        :class:`~thrust_nmpc.model.inner_loop.InnerLoop`), dead times where it accepts them; an
+        axis whose fit explains less than ``min_r2`` is left out (the vehicle file keeps its value),
+        and a roll or pitch left out (or not in the log) takes the other's fit (a symmetric vehicle)."""
         if accepted is None:
             from ..model.inner_loop import InnerLoop
             accepted = {f.name for f in fields(InnerLoop)}
@@ -553,14 +557,25 @@ class IdentificationReport:
         used = {}
         for a, r in self.axes.items():
             if order2 and a != "thrust":
-                used[a] = r.second_delay if with_delay else r.second
+                f = r.second_delay if with_delay else r.second
             else:
-                used[a] = r.first_delay if with_delay else r.first
-        return used, notes
+                f = r.first_delay if with_delay else r.first
+            if not (math.isfinite(f.r2) and f.r2 >= min_r2):
+                notes.append(f"axis {a}: the fit explains R² = {f.r2:.3f} < {min_r2:g} of the log (too little "
+                             "excitation, or a response the model does not describe): not written")
+                continue
+            used[a] = f
+        for a, b in (("roll", "pitch"), ("pitch", "roll")):
+            if a in used and b not in used:
+                from dataclasses import replace
+                used[b] = replace(used[a], axis=b)
+                notes.append(f"axis {b}: {'not in the log' if b not in self.axes else 'left out'}; {a}'s fit "
+                             f"written for {b} (a symmetric vehicle)")
+        return {a: used[a] for a in AXES if a in used}, notes
 
-    def inner_loop(self, accepted: set | None = None) -> tuple[dict, list[str]]:
+    def inner_loop(self, accepted: set | None = None, min_r2: float = MIN_R2) -> tuple[dict, list[str]]:
         """The ``[inner_loop]`` values to write (keys of the vehicle files) and the notes (:meth:`written`)."""
-        used, notes = self.written(accepted)
+        used, notes = self.written(accepted, min_r2)
         values = {}
         if any(f.order == 2 for f in used.values()):
             values["order"] = 2
@@ -584,9 +599,9 @@ class IdentificationReport:
                 values["delay_attitude"] = round(float(np.mean(att_delays)), 4)
         return values, notes
 
-    def snippet(self, source: str = "", accepted: set | None = None) -> str:
+    def snippet(self, source: str = "", accepted: set | None = None, min_r2: float = MIN_R2) -> str:
         """The ``[inner_loop]`` table to paste into a vehicle file (with the fits as comments)."""
-        values, notes = self.inner_loop(accepted)
+        values, notes = self.inner_loop(accepted, min_r2)
         lines = [f"# inner loop identified by thrust-nmpc identify{(' from ' + source) if source else ''} "
                  f"({self.samples} samples every {self.sample_s:g} s)"]
         lines += [f"# note: {n}" for n in (*self.notes, *notes)]
@@ -672,21 +687,66 @@ def _toml_value(v) -> str:
     return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+def _first_step_solves(scenario) -> bool:
+    """Whether the controller of ``scenario`` solves its first step from the scenario's x0."""
+    from ..errors import SolveError
+    from ..nmpc.controller import Controller
+    ctrl = Controller(scenario.design, scenario.settings.replace(on_failure="raise"),
+                      state_constraints=scenario.state_constraints)
+    try:
+        ctrl.make_step(scenario.x0, scenario.psi)
+        return True
+    except SolveError:
+        return False
+
+
+def _horizon(path: Path, text, max_factor: int = 3) -> tuple[int | None, str]:
+    """The horizon to write for the identified design of the scenario file ``path``: u-NMPC at
+    least the certified N_min of the identified model; NMPC-t the shortest N from the file's on
+    whose first step from x0 solves (the file's rule: "the shortest horizon feasible from x0 with
+    the lags and the delay"), at most ``max_factor`` times the file's; ``text(extra_lines)`` is the
+    file's text with lines added to its ``[design]`` table.  (None, "") keeps the file's."""
+    from ..io.scenarios import load_scenario
+    sc = load_scenario(path)[0]
+    N = sc.design.spec.N
+    if sc.design.spec.scheme == "u-nmpc":
+        n_min = getattr(sc.design, "N_min", None)
+        if n_min is not None and n_min > N:
+            return int(n_min), f"N = {n_min}: the certified N_min of the identified model (the file's N = {N} is shorter)"
+        return None, ""
+    if _first_step_solves(sc):
+        return None, ""
+    for n in range(N + 1, max_factor * N + 1):
+        path.write_text(text([f"N = {n}"]))
+        if _first_step_solves(load_scenario(path)[0]):
+            return n, (f"N = {n}: the shortest horizon from the file's N = {N} on whose first step from x0 solves "
+                       "with the identified model")
+    raise ParameterError(f"{path.name}: the identified design's first step from x0 does not solve for N = {N} ... "
+                         f"{max_factor * N}; the identified inner loop may be too slow for this design")
+
+
 def write_identified(report: IdentificationReport, folder, scenarios=("experiment-nmpc-t", "experiment-u-nmpc"),
-                     vehicle=None, source: str = "", accepted: set | None = None) -> dict:
+                     vehicle=None, source: str = "", accepted: set | None = None, min_r2: float = MIN_R2,
+                     adapt_horizon: bool = True) -> dict:
     """Write the files to fly with the identified inner loop into ``folder``: ``vehicle.toml`` (the
-    scenarios' vehicle file, or ``vehicle``, as its ``base``, with the identified ``[inner_loop]``)
-    and one scenario file per ``scenarios`` entry (``<name>.toml``: the scenario as its ``base``,
-    its design's vehicle replaced, the design's own ``[inner_loop]`` overrides replaced too when it
-    has some).  Every file is loaded back (a failed certificate is an error).  Returns
-    ``{"vehicle": path, "scenarios": [paths], "inner_loop": values, "notes": [...]}``."""
-    from ..io.scenarios import load_scenario, scenario_path
-    from ..io.toml_files import read_toml
+    scenarios' vehicle file, or ``vehicle``, as its ``base``, with the identified ``[inner_loop]``:
+    :meth:`IdentificationReport.inner_loop`) and one scenario file per ``scenarios`` entry
+    (``<name>.toml``: the scenario as its ``base``, its design's vehicle replaced, the design's own
+    ``[inner_loop]`` overrides replaced too when it has some).  With ``adapt_horizon`` the horizon
+    follows the file's own rule for the identified model (:func:`_horizon`: u-NMPC its certified
+    N_min when longer, NMPC-t the shortest N whose first step from x0 solves).  Every file is
+    loaded back (certified).  Returns ``{"vehicle": path, "scenarios": [paths], "inner_loop":
+    values, "horizons": {...}, "notes": [...]}``."""
     from ..io.designs import load_vehicle
     from ..io.resources import locate
+    from ..io.scenarios import load_scenario, scenario_path
+    from ..io.toml_files import read_toml
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    values, notes = report.inner_loop(accepted)
+    values, notes = report.inner_loop(accepted, min_r2)
+    if not values:
+        raise ParameterError("no axis of the log is fitted well enough to write (R² >= "
+                             f"{min_r2:g}): nothing to fly with")
     paths = [Path(scenario_path(s)).resolve() for s in scenarios]
     tables = [read_toml(p) for p in paths]
     if vehicle is None:
@@ -704,20 +764,28 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
     vpath = folder / "vehicle.toml"
     vpath.write_text("\n".join(body) + "\n")
     load_vehicle(vpath)
-    written = []
+    written, horizons = [], {}
     for p, t in zip(paths, tables):
         lines = [f"# written by thrust-nmpc identify{(' from ' + source) if source else ''}: {p.name} flown with the "
                  f"identified inner loop of {vpath.name}", f"base = {_toml_value(str(p))}",
-                 f"name = {_toml_value(str(t.get('name', p.stem)) + ' (identified)')}", "[design]",
-                 f"vehicle = {_toml_value(str(vpath.resolve()))}"]
-        if isinstance(t.get("design", {}).get("inner_loop"), dict):
-            lines.append(f"[design.{SNIPPET_TABLE}]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+                 f"name = {_toml_value(str(t.get('name', p.stem)) + ' (identified)')}"]
+        design = [f"vehicle = {_toml_value(str(vpath.resolve()))}"]
+        own = [f"[design.{SNIPPET_TABLE}]", *[f"{k} = {_toml_value(v)}" for k, v in values.items()]] \
+            if isinstance(t.get("design", {}).get("inner_loop"), dict) else []
         out = folder / f"{p.stem}.toml"
-        out.write_text("\n".join(lines) + "\n")
+
+        def text(extra=()):
+            return "\n".join([*lines, "[design]", *design, *extra, *own]) + "\n"
+        out.write_text(text())
+        if adapt_horizon:
+            n, why = _horizon(out, text)
+            if n is not None:
+                out.write_text(text([f"# {why}", f"N = {n}"]))
+                horizons[str(out)] = n
         load_scenario(out)
         written.append(str(out))
-    return {"vehicle": str(vpath), "scenarios": written, "inner_loop": values, "notes": [*report.notes, *notes]}
+    return {"vehicle": str(vpath), "scenarios": written, "inner_loop": values, "horizons": horizons,
+            "notes": [*report.notes, *notes]}
 
 
 # ---------------------------------------------------------------- model-free step numbers

@@ -57,7 +57,7 @@ def add_parser(sub) -> None:
     p.add_argument("--order", choices=["auto", "1", "2"], default="auto",
                    help="model order of the roll/pitch snippet: auto (the one the log supports, default), 1 or 2")
     p.add_argument("--min-r2", type=cli_type(number, "--min-r2", high=1.0), default=0.9,
-                   help="exit 1 when a written fit explains less than this (default 0.9)")
+                   help="an axis no fit explains this much of is not written, and the exit code is 1 (default 0.9)")
     p.add_argument("--out", default=None, help="also write the TOML snippet to this file")
     p.add_argument("--write", default=None, metavar="DIR",
                    help="write DIR/vehicle.toml and one controller file per --scenario, ready to fly")
@@ -107,14 +107,14 @@ def run(args) -> int:
         print(f"note: axis {', '.join(skipped)} skipped: its command never changes in the log", file=sys.stderr)
     for n in report.notes:
         print(f"note: {n}", file=sys.stderr)
-    snippet = report.snippet(source=Path(args.log).name)
+    snippet = report.snippet(source=Path(args.log).name, min_r2=args.min_r2)
     if args.out:
         output_file(args.out).write_text(snippet)
     written = None
     if args.write:
         written = write_identified(report, args.write, scenarios=args.scenario, vehicle=args.vehicle,
-                                   source=Path(args.log).name)
-    values, _ = report.inner_loop()
+                                   source=Path(args.log).name, min_r2=args.min_r2)
+    values, _ = report.inner_loop(min_r2=args.min_r2)
     if args.json:
         print(json.dumps({"sample_s": report.sample_s, "samples": report.samples, "notes": list(report.notes),
                           "inner_loop": values, "written": written,
@@ -130,9 +130,11 @@ def run(args) -> int:
         if written:
             print(f"\nwritten: {written['vehicle']}")
             for s in written["scenarios"]:
-                print(f"written: {s}    fly it: thrust-nmpc run {s} --mode persistent")
-    used, _ = report.written()
-    poor = [a for a, f in used.items() if not (math.isfinite(f.r2) and f.r2 >= args.min_r2)]
+                n = written["horizons"].get(s)
+                print(f"written: {s}{f' (horizon N = {n} for the identified model)' if n else ''}    "
+                      f"fly it: thrust-nmpc run {s} --mode persistent")
+    poor = [a for a, r in report.axes.items() if not any(
+        math.isfinite(f.r2) and f.r2 >= args.min_r2 for f in (r.first, r.first_delay, r.second, r.second_delay))]
     if poor:
         print(f"warning: the fitted model explains less than R² = {args.min_r2:g} of axis "
               f"{', '.join(poor)}: check the log (excitation, units, columns) before using the fit", file=sys.stderr)
