@@ -3,7 +3,7 @@ were not tuned on (thrust_nmpc/campaigns/flight_matrix.py has the cells, the met
 targets; docs/flight-robustness.md explains how to read it).
 
     .venv/bin/python benchmarks/flight_matrix.py --family all --out results          # the report
-    .venv/bin/python benchmarks/flight_matrix.py --family own --quick                # 5 cells, a look
+    .venv/bin/python benchmarks/flight_matrix.py --family own --quick                # a few cells, a look
     .venv/bin/python benchmarks/flight_matrix.py --family rotorpy --controllers my-nmpc-t.toml my-u-nmpc.toml
     .venv/bin/python benchmarks/flight_matrix.py --family own --only "2nd order"     # some cells
 
@@ -35,7 +35,7 @@ from thrust_nmpc.checks import cli_type, integer
 from thrust_nmpc.errors import ParameterError, RunInterrupted
 from thrust_nmpc.reports.robustness import heatmap, matrix_markdown
 
-QUICK = ("nominal", "τ = 0.25", "ζ 0.5, 63 % 0.20", "tau_m × 2", "brushless")
+QUICK = ("nominal", "τ = 0.25", "ζ 0.5, 63 % 0.20", "tau_m × 2", "brushless", "firmware-style Crazyflie")
 
 
 def _identified_table(df: pd.DataFrame) -> pd.DataFrame:
@@ -51,11 +51,11 @@ def _identified_table(df: pd.DataFrame) -> pd.DataFrame:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--family", choices=["own", "rotorpy", "all"], default="all")
+    ap.add_argument("--family", choices=["own", "rotorpy", "firmware", "all"], default="all")
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLER_FILES), metavar="FILE",
                     help="controller (scenario) files, flown on every cell (default: the nominal Crazyflie pair "
                          "experiment-nmpc-t, experiment-u-nmpc)")
-    ap.add_argument("--identify", choices=["rotorpy", "own", "all", "none"], default="rotorpy",
+    ap.add_argument("--identify", choices=["rotorpy", "own", "firmware", "all", "none"], default="rotorpy",
                     help="families where identify-then-fly adds the identified pair (default rotorpy)")
     ap.add_argument("--only", default=None, help="keep the cells whose label or key contains this text")
     ap.add_argument("--quick", action="store_true", help=f"only the cells {', '.join(QUICK)}")

@@ -31,8 +31,10 @@ def test_every_factor_at_every_level_and_unique_keys():
     for c in own:                                   # the second-order cells give their 63 % time
         if c.factor.startswith("order 2"):
             assert second_order_t63(c.settings["zeta_roll"], c.settings["omega_roll"]) == pytest.approx(c.level)
+    fw = fm.firmware_cells()
+    assert {c.factor for c in fw} == {"nominal", "attitude PID", "tau_m", "wind"}
     camp = fm.matrix_campaign("all")
-    assert len(camp.tasks) == 2 * len(own + rp) and camp.tasks[0].key == "own/nominal/0.13/experiment-nmpc-t"
+    assert len(camp.tasks) == 2 * len(own + rp + fw) and camp.tasks[0].key == "own/nominal/0.13/experiment-nmpc-t"
 
 
 def test_plant_of_a_run():
@@ -47,6 +49,8 @@ def test_plant_of_a_run():
     rp = next(c for c in fm.rotorpy_cells() if c.factor == "tau_m" and c.level == 2.0)
     p = fm.plant_settings(rp, sc.plant, measured=False, noisy=True)
     assert p.kind == "rotorpy" and dict(p.rotorpy_params) == {"tau_m": pytest.approx(0.144)} and p.yaw_model == "constant"
+    f = fm.plant_settings(fm.firmware_cells()[3], sc.plant, measured=True, noisy=False)
+    assert f.kind == "firmware" and dict(f.firmware_params) == {"tau_m": pytest.approx(0.144)} and f.measure_attitude
 
 
 def _result(phi_deg, theta_deg=None, p=None, dt=0.1):

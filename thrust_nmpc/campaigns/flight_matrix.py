@@ -16,7 +16,10 @@ the file's x0 (Section VI), one-step delay (``delay_steps = 1``), ``steps`` samp
 * family ``rotorpy`` (:class:`~thrust_nmpc.simulation.rotorpy_plant.RotorpyPlant`): its
   Crazyflie as it is; ``kp_att`` and ``kd_att`` scaled together by 0.5 and 2, each alone by 0.5
   and 2; ``tau_m`` by 0.5 and 2; a steady 0.3 m/s² lateral wind; the brushless Crazyflie
-  (``crazyfliebrushless_params``).
+  (``crazyfliebrushless_params``);
+* family ``firmware`` (:class:`~thrust_nmpc.simulation.firmware_plant.FirmwarePlant`: the Crazyflie
+  firmware's attitude PID cascade, power distribution and a motor model): as the firmware sets it;
+  the attitude PID's k_p and k_i halved and doubled; the motor lag doubled; a steady wind.
 
 **One task** (:func:`cell_task`) is one cell and one controller file: its four runs (p, v /
 measured attitude × clean / noisy) and, with ``identify``, identify-then-fly: the clean p, v run's
@@ -25,7 +28,7 @@ model order the log supports is reported), the identified controller files are w
 :func:`thrust_nmpc.analysis.identification.write_identified` into a folder of the task, and the
 four runs are flown again with them.  A rotorpy task also measures the 63 % step times of the
 vehicle's roll and thrust with open-loop steps (:func:`step_response_times`), the reference of the
-identified time constants.
+identified time constants (a firmware-style task too).
 
 **Metrics of a run** (:func:`run_metrics`): convergence time (‖p‖ <= 5 % of ‖p(0)‖ for the rest of
 the run, at least the last second), residual (max ‖p‖ over the last 2 s), roll/pitch set-point
@@ -52,7 +55,7 @@ from .. import checks
 from ..errors import ParameterError
 from .engine import Campaign, Task
 
-FAMILIES = ("own", "rotorpy")
+FAMILIES = ("own", "rotorpy", "firmware")
 #: the own family's nominal vehicle (the experiment files' inner loop without their thrust error)
 OWN_NOMINAL = {"tau_roll": 0.13, "tau_pitch": 0.13, "tau_thrust": 0.1}
 TAUS = (0.06, 0.1, 0.18, 0.25)
@@ -154,10 +157,24 @@ def rotorpy_cells() -> list[Cell]:
     return out
 
 
+def firmware_cells() -> list[Cell]:
+    """The firmware family (module doc): the firmware-style Crazyflie as its firmware sets it, its
+    attitude PID gains (roll and pitch k_p, k_i) halved and doubled, its motor lag doubled, a wind."""
+    from ..simulation.firmware_plant import FIRMWARE_DEFAULTS as F
+    out = [Cell("firmware", "nominal", 1.0, "firmware-style Crazyflie", {})]
+    for s in GAIN_SCALES:
+        out.append(Cell("firmware", "attitude PID", s, f"firmware, attitude PID × {s:g}", {"firmware_params": {
+            k: s * F[k] for k in ("roll_kp", "roll_ki", "pitch_kp", "pitch_ki")}}))
+    out.append(Cell("firmware", "tau_m", 2.0, "firmware, tau_m × 2", {"firmware_params": {"tau_m": 2 * F["tau_m"]}}))
+    out.append(Cell("firmware", "wind", WIND[1], f"firmware, wind {WIND[1]:g} m/s² (y)", {"disturbance": WIND}))
+    return out
+
+
 def cells(family: str = "all") -> list[Cell]:
-    """The cells of ``family`` (``"own"``, ``"rotorpy"`` or ``"all"``)."""
+    """The cells of ``family`` (``"own"``, ``"rotorpy"``, ``"firmware"`` or ``"all"``)."""
     checks.choice("family", family, FAMILIES + ("all",))
-    return (own_cells() if family in ("own", "all") else []) + (rotorpy_cells() if family in ("rotorpy", "all") else [])
+    make = {"own": own_cells, "rotorpy": rotorpy_cells, "firmware": firmware_cells}
+    return [c for f in FAMILIES if family in (f, "all") for c in make[f]()]
 
 
 # ---------------------------------------------------------------- the plant of a run
@@ -170,7 +187,7 @@ def plant_settings(cell: Cell, file_plant, measured: bool, noisy: bool):
     if cell.family == "own":
         kw.update(OWN_NOMINAL)
     else:
-        kw["kind"] = "rotorpy"
+        kw["kind"] = cell.family
     kw.update(cell.settings)
     if noisy and file_plant is not None:
         kw.update(noise_std=file_plant.noise_std, attitude_noise_std=file_plant.attitude_noise_std, seed=file_plant.seed)
@@ -214,10 +231,11 @@ def step_response_times(cell: Cell, vehicle, sample_s: float = 0.01, duration_s:
     n = int(round(duration_s / sample_s))
     c = np.tile(vehicle.u_e, (n, 1))
     c[5:] = [1.1 * vehicle.g, math.radians(5.0), 0.0]
-    if cell.family == "rotorpy":
-        from ..simulation.rotorpy_plant import RotorpyPlant, inner_loop_log
-        ps = PlantSettings(kind="rotorpy", **cell.settings)
-        df = inner_loop_log(RotorpyPlant(vehicle, ps), c, sample_s)
+    if cell.family in ("rotorpy", "firmware"):
+        from ..simulation.plant import make_plant
+        from ..simulation.rotorpy_plant import inner_loop_log
+        ps = PlantSettings(kind=cell.family, **{k: v for k, v in cell.settings.items() if k != "disturbance"})
+        df = inner_loop_log(make_plant(ps, vehicle, 0.0, 1), c, sample_s)
         roll = step_times(df.t, df.phi_cmd, df.phi_meas)
         thrust = step_times(df.t, df.T_cmd, df.T_meas)
         return {"t63_roll_s": roll["t63_s"], "t63_thrust_s": thrust["t63_s"]}
@@ -247,7 +265,7 @@ def cell_task(cell: Cell, controller_file: str, steps: int = 80, identify: bool 
     base = {"cell": cell.label, "cell_key": cell.key, "family": cell.family, "factor": cell.factor,
             "level": cell.level, "controller_file": str(controller_file), "controller": sc.name, "scheme": sc.controller}
     extra: dict = {}
-    if cell.family == "rotorpy" or identify:
+    if cell.family != "own" or identify:
         extra.update(step_response_times(cell, sc.design.spec.vehicle))
     rows, logs = [], {}
     for measured in (False, True):

@@ -60,9 +60,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       default=None, help="predict through the delayed inputs (the plant's delay)")
     comp.add_argument("--no-delay-compensation", dest="delay_compensation", action="store_const", const=False,
                       help="solve from the measurement itself (the paper), whatever the file says")
-    p.add_argument("--plant", choices=["model", "simulated", "rotorpy"], default=None,
-                   help="the plant: the nominal model (1), the package's simulated vehicle, or rotorpy's "
-                        "Crazyflie under the file's delay and noise (default: the file's [plant])")
+    p.add_argument("--plant", choices=["model", "simulated", "rotorpy", "firmware"], default=None,
+                   help="the plant: the nominal model (1), the package's simulated vehicle, rotorpy's Crazyflie "
+                        "or the firmware-style one, under the file's delay and noise (default: the file's [plant])")
     p.add_argument("--sweep", action="store_true",
                    help="experiment: also run the robustness sweep (attitude lag, thrust mismatch, delay)")
     p.add_argument("--paper", action="store_true",

@@ -61,7 +61,10 @@ body with its own 500 Hz attitude loop and motor dynamics, driven through its th
 command; ``rotorpy_vehicle`` and ``rotorpy_params`` (overrides of its ``quad_params``, e.g.
 ``kp_att``, ``kd_att``, ``tau_m``) choose the vehicle; of the other settings it honours the
 experimental conditions (:data:`~thrust_nmpc.simulation.rotorpy_plant.HONOURED`).
-:func:`plant_of_kind` is the ``--plant model|simulated|rotorpy`` choice of the command line.
+``kind = "firmware"`` selects a firmware-style Crazyflie
+(:class:`~thrust_nmpc.simulation.firmware_plant.FirmwarePlant`: the firmware's attitude PID cascade
+at 500 Hz, its power distribution and a motor model on a rigid body; ``firmware_params``).
+:func:`plant_of_kind` is the ``--plant model|simulated|rotorpy|firmware`` choice of the command line.
 
 Commands are held constant over a sample.  With every mismatch at zero the integration of the
 first two equations over Δt with constant acceleration is exactly (1) (the paper obtained (1) by
@@ -87,7 +90,7 @@ from ..model.vehicle import Vehicle
 from .measurement import attitude_noise, measurement_noise
 
 YAW_MODELS = ("constant", "random_walk", "sinusoid")
-PLANT_KINDS = ("simulated", "rotorpy")
+PLANT_KINDS = ("simulated", "rotorpy", "firmware")
 ROTORPY_VEHICLES = ("crazyflie", "crazyfliebrushless")
 #: the inner loop's fields, named as the ``[inner_loop]`` keys of vehicle files
 INNER_LOOP_FIELDS = ("order", "tau_roll", "tau_pitch", "zeta_roll", "zeta_pitch", "omega_roll", "omega_pitch",
@@ -192,6 +195,9 @@ class PlantSettings:
         rotorpy's parameter set (``rotorpy.vehicles.<name>_params``); rotorpy only.
     rotorpy_params : dict
         Overrides of that parameter set's numeric entries (e.g. ``{"kp_att": 155.0}``); rotorpy only.
+    firmware_params : dict
+        Overrides of the firmware-style plant's parameters (PID gains, vehicle, motors:
+        :data:`~thrust_nmpc.simulation.firmware_plant.FIRMWARE_DEFAULTS`); ``kind = "firmware"`` only.
     """
 
     order: int = 1
@@ -225,6 +231,7 @@ class PlantSettings:
     kind: str = "simulated"
     rotorpy_vehicle: str = "crazyflie"
     rotorpy_params: tuple = ()
+    firmware_params: tuple = ()
 
     def __post_init__(self):
         put = functools.partial(object.__setattr__, self)
@@ -276,10 +283,13 @@ class PlantSettings:
         put("noise_std", tuple(float(v) for v in ns))
         put("seed", checks.seed("seed", self.seed))
         checks.choice("rotorpy_vehicle", self.rotorpy_vehicle, ROTORPY_VEHICLES)
-        put("rotorpy_params", _param_overrides(self.rotorpy_params))
+        put("rotorpy_params", _param_overrides(self.rotorpy_params, "rotorpy_params"))
         if self.kind != "rotorpy" and (self.rotorpy_vehicle != "crazyflie" or self.rotorpy_params):
             raise ParameterError("rotorpy_vehicle and rotorpy_params choose rotorpy's vehicle: they need "
                                  "kind = 'rotorpy'")
+        put("firmware_params", _param_overrides(self.firmware_params, "firmware_params"))
+        if self.kind != "firmware" and self.firmware_params:
+            raise ParameterError("firmware_params configure the firmware-style plant: they need kind = 'firmware'")
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -329,21 +339,22 @@ class PlantSettings:
         return self.delay_attitude + core
 
 
-def _param_overrides(value) -> tuple:
-    """``rotorpy_params`` as a sorted tuple of (name, float) pairs (a dict or pairs given)."""
+def _param_overrides(value, name: str) -> tuple:
+    """Parameter overrides (``rotorpy_params``, ``firmware_params``) as a sorted tuple of
+    (key, float) pairs (a dict or pairs given)."""
     if isinstance(value, dict):
         items = list(value.items())
     else:
         try:
             items = [tuple(p) for p in value]
         except TypeError:
-            raise ParameterError(f"rotorpy_params={value!r} must be a table of parameter overrides") from None
+            raise ParameterError(f"{name}={value!r} must be a table of parameter overrides") from None
         if any(len(p) != 2 for p in items):
-            raise ParameterError(f"rotorpy_params={value!r} must be a table of parameter overrides")
+            raise ParameterError(f"{name}={value!r} must be a table of parameter overrides")
     out = {}
     for k, v in items:
-        checks.text("rotorpy_params key", k)
-        out[k] = checks.number(f"rotorpy_params.{k}", v)
+        checks.text(f"{name} key", k)
+        out[k] = checks.number(f"{name}.{k}", v)
     return tuple(sorted(out.items()))
 
 
@@ -578,6 +589,9 @@ def make_plant(settings: PlantSettings | None, vehicle: Vehicle, psi: float, ste
     if settings.kind == "rotorpy":
         from .rotorpy_plant import RotorpyPlant
         return RotorpyPlant(vehicle, settings)
+    if settings.kind == "firmware":
+        from .firmware_plant import FirmwarePlant
+        return FirmwarePlant(vehicle, settings)
     return SimulatedPlant(vehicle, settings, steps)
 
 
@@ -600,9 +614,9 @@ def plant_of_kind(settings: PlantSettings | None, kind: str, psi: float = 0.0) -
     if kind == "simulated":
         if base.kind == "simulated":
             return base
-        return replace(base, kind="simulated", rotorpy_vehicle="crazyflie", rotorpy_params=())
-    if kind == "rotorpy":
-        if base.kind == "rotorpy":
+        return replace(base, kind="simulated", rotorpy_vehicle="crazyflie", rotorpy_params=(), firmware_params=())
+    if kind in ("rotorpy", "firmware"):
+        if base.kind == kind:
             return base
-        return PlantSettings(kind="rotorpy", **{n: getattr(base, n) for n in CONDITIONS})
+        return PlantSettings(kind=kind, **{n: getattr(base, n) for n in CONDITIONS})
     raise ParameterError(f"plant kind {kind!r} is not one of ('model',) + {PLANT_KINDS}")

@@ -362,7 +362,7 @@ def _check_settings(settings) -> None:
     for f in dataclasses.fields(settings):
         default = _default_of(f)
         value = getattr(settings, f.name)
-        if f.name in HONOURED or default is dataclasses.MISSING:
+        if f.name in HONOURED or f.name == "firmware_params" or default is dataclasses.MISSING:
             continue
         if not np.array_equal(np.asarray(value, dtype=object), np.asarray(default, dtype=object)):
             raise ParameterError(
@@ -514,8 +514,10 @@ class RotorpyPlant:
             raise SimulationError(f"rotorpy plant{'' if k is None else f' at k={k}'}: the state is not finite")
 
 
-def inner_loop_log(plant: RotorpyPlant, commands, sample_s: float, x0=None) -> pd.DataFrame:
-    """Open-loop log of rotorpy's inner loop for identification (:mod:`thrust_nmpc.analysis.identification`).
+def inner_loop_log(plant, commands, sample_s: float, x0=None) -> pd.DataFrame:
+    """Open-loop log of the inner loop of ``plant`` (rotorpy's, or the firmware-style
+    :class:`~thrust_nmpc.simulation.firmware_plant.FirmwarePlant`: any plant with ``inner_dt``,
+    ``hold``, ``attitude`` and ``reset``) for identification (:mod:`thrust_nmpc.analysis.identification`).
 
     ``commands``: array (n, 3) of u = [T, φ, θ], row i held over [t_i, t_i + sample_s) with
     t_i = i·sample_s (no latency; ``sample_s`` a whole number of inner steps).  Returns one row per
