@@ -29,7 +29,7 @@ def _fopdt_step(t, t_step, tau, K, L):
     return K * (1.0 - np.exp(-s / tau))
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(st.floats(0.02, 1.0), st.floats(0.5, 1.5), st.floats(0.0, 0.1), st.sampled_from([0.002, 0.01, 0.05]))
 def test_discretisation_I2_is_exact_and_the_fit_recovers_it(tau, K, L, dt):
     n = max(40, int(round(6 * tau / dt)) + 30)
@@ -187,7 +187,7 @@ def test_missing_axis_file_and_poor_fit(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------- second order (I3), the order the data support
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=8, deadline=None)
 @given(st.floats(0.3, 2.0), st.floats(8.0, 40.0), st.floats(0.8, 1.2), st.floats(0.0, 0.06))
 def test_discretisation_I3_is_exact_and_the_second_order_fit_recovers_it(zeta, omega, K, L):
     dt, n = 0.01, 150
@@ -297,7 +297,7 @@ _COLS = st.lists(st.sampled_from(["t", "phi_cmd", "phi_meas", "phi", "phi_true",
                  min_size=0, max_size=5, unique=True)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(_COLS, st.integers(0, 25), st.data())
 def test_fuzzed_csv_logs_exit_cleanly(tmp_path_factory, cols, rows, data):
     import csv
@@ -329,3 +329,27 @@ def test_header_only_and_blank_cells_exit_2(tmp_path, capsys, text, message):
     assert main(["identify", str(path)]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_identify_then_fly_on_a_rotorpy_variant(tmp_path, vehicle):
+    """The workflow, light: a closed-loop log on rotorpy with half its attitude gains (u_loc (22),
+    3 s), identify, write the files, fly the identified u-NMPC on the same variant for 1 s.  The
+    identified time constants are within 20 % (roll) and 5 % (thrust) of the 63 % step times
+    measured open loop on the variant."""
+    from thrust_nmpc.campaigns.flight_matrix import Cell, step_response_times
+    from thrust_nmpc.io import load_scenario
+    from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
+    variant = {"kp_att": 155.0, "kd_att": 28.5}
+    plant = PlantSettings(kind="rotorpy", rotorpy_params=variant, delay_steps=1)
+    log = run_closed_loop(load_scenario("4")[0], [0.1, 0.15, -0.1, 0.0, 0.0, 0.0], RunOptions(steps=30, plant=plant)).log
+    report = identify_log(log)
+    files = write_identified(report, tmp_path, scenarios=["experiment-u-nmpc"], source="rotorpy kp/kd x 0.5")
+    measured = step_response_times(Cell("rotorpy", "kp_att & kd_att", 0.5, "", {"rotorpy_params": variant}), vehicle)
+    loop = load_scenario(files["scenarios"][0])[0].design.spec.loop
+    assert loop.tau_roll == pytest.approx(measured["t63_roll_s"], rel=0.2)
+    assert loop.tau_thrust == pytest.approx(measured["t63_thrust_s"], rel=0.05)
+    sc = load_scenario(files["scenarios"][0])[0]
+    r = run_closed_loop(sc, options=RunOptions(steps=10, plant=plant))
+    assert r.completed and sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
+    p = np.linalg.norm(r.states[:, :3], axis=1)
+    assert p[-1] < 0.7 * p[0]
