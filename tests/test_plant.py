@@ -38,6 +38,11 @@ def test_plant_keys_are_the_inner_loop_keys_of_the_vehicle_files():
     assert (p.tau_roll, p.tau_pitch, p.gain_roll, p.gain_pitch, p.tau_thrust, p.gain_thrust, p.delay_steps) == (
         0.12, 0.16, 0.92, 1.05, 0.08, 0.97, 1)
 
+    class Order2:                        # a second-order loop that keeps its first-order τ at a default
+        order, tau_roll, tau_pitch, zeta_roll, zeta_pitch, omega_roll, omega_pitch = 2, 0.13, 0.13, 0.6, 0.6, 20.0, 21.0
+    q = PlantSettings.from_inner_loop(Order2())
+    assert q.order == 2 and q.taus == (0.0, 0.0) and (q.omega_roll, q.omega_pitch, q.zeta_roll) == (20.0, 21.0, 0.6)
+
 
 @pytest.mark.parametrize("value", [[0.1], 0.1, [0.1, 0.2], [0.1, 0.2, 0.3, 0.4], "0.1", [0.1, -0.1, 0.0]])
 def test_noise_std_needs_three_values(value):

@@ -313,9 +313,15 @@ class PlantSettings:
     def from_inner_loop(cls, loop, **settings) -> "PlantSettings":
         """A plant whose inner loop is ``loop`` (any object with some of :data:`INNER_LOOP_FIELDS`
         as attributes, e.g. :class:`~thrust_nmpc.model.inner_loop.InnerLoop`), with ``settings``
-        for the rest (they win over the loop's)."""
+        for the rest (they win over the loop's); the other order's parameters of the loop are
+        ignored (a second-order loop's τ, a first-order loop's ζ and ω)."""
         values = {n: getattr(loop, n) for n in INNER_LOOP_FIELDS if hasattr(loop, n)}
         values.update(settings)
+        unused = ("tau_roll", "tau_pitch") if values.get("order", 1) == 2 else (
+            "zeta_roll", "zeta_pitch", "omega_roll", "omega_pitch")
+        for n in unused:                    # a loop may keep the other order's values at their defaults
+            if n not in settings:
+                values.pop(n, None)
         return cls(**values)
 
     # ---------------------------------------------------------------- views
