@@ -18,7 +18,8 @@ _EXPORTS = {
     "certified_set": ".regions", "CertifiedSet": ".regions", "region_plant": ".regions",
     "cross_check": ".regions", "random_directions": ".regions", "embed_directions": ".regions",
     "identify": ".identification", "fit_first_order": ".identification", "AxisFit": ".identification",
-    "step_times": ".identification",
+    "step_times": ".identification", "identify_log": ".identification", "fit_second_order": ".identification",
+    "IdentificationReport": ".identification", "write_identified": ".identification",
 }
 __all__ = list(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

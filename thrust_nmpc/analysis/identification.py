@@ -66,7 +66,7 @@ of the commanded change and the final fraction reached.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -658,24 +658,9 @@ def identify_log(df: pd.DataFrame, axes=None, max_delay_s: float = 0.1, order: s
 
 
 def replace_lead(f: AxisFit, lead: int) -> AxisFit:
+    """``f`` marked as fitted on a response shifted back by ``lead`` rows."""
     from dataclasses import replace
     return replace(f, lead_samples=int(lead))
-
-
-def toml_snippet(fits: dict[str, AxisFit], source: str = "", dead_time: dict[str, AxisFit] | None = None) -> str:
-    """The ``[inner_loop]`` table of first-order ``fits`` (keys ``tau_<axis>``, ``gain_<axis>``);
-    ``dead_time`` fits (with L) are added as comments.  (:meth:`IdentificationReport.snippet` also
-    chooses the order.)"""
-    lines = [f"# inner loop identified by thrust-nmpc identify{(' from ' + source) if source else ''}: first-order "
-             "response (I1) without dead time", f"[{SNIPPET_TABLE}]"]
-    for axis, f in fits.items():
-        lines.append(f"tau_{axis} = {f.tau:.4f}    # [s], R² = {f.r2:.4f}, {f.samples} samples every {f.sample_s:g} s")
-        lines.append(f"gain_{axis} = {f.gain:.4f}")
-    if dead_time:
-        lines.append("# fitted with a dead time L (not keys of the table):")
-        lines += [f"#   {a}: tau = {f.tau:.4f} s, gain = {f.gain:.4f}, L = {f.delay:.4f} s, R² = {f.r2:.4f}"
-                  for a, f in dead_time.items()]
-    return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------- identify, then fly: the files

@@ -136,11 +136,12 @@ class FirmwarePlant:
     detailed_log = True
 
     def __init__(self, vehicle: Vehicle, settings):
-        from .plant import PlantSettings
         if not isinstance(vehicle, Vehicle):
             raise ParameterError(f"vehicle={vehicle!r} must be a Vehicle")
-        if not isinstance(settings, PlantSettings) or settings.kind != "firmware":
-            raise ParameterError(f"settings={settings!r} must be PlantSettings(kind='firmware', ...)")
+        import dataclasses
+        if not dataclasses.is_dataclass(settings) or getattr(settings, "kind", None) != "firmware":
+            raise ParameterError(f"settings={settings!r} must be PlantSettings(kind='firmware', ...) "
+                                 "(thrust_nmpc.simulation.plant)")
         _check_settings(settings)
         self.vehicle, self.s = vehicle, settings
         self.p = p = firmware_parameters(settings.firmware_params)

@@ -91,7 +91,6 @@ from .measurement import attitude_noise, measurement_noise
 
 YAW_MODELS = ("constant", "random_walk", "sinusoid")
 PLANT_KINDS = ("simulated", "rotorpy", "firmware")
-ROTORPY_VEHICLES = ("crazyflie", "crazyfliebrushless")
 #: the inner loop's fields, named as the ``[inner_loop]`` keys of vehicle files
 INNER_LOOP_FIELDS = ("order", "tau_roll", "tau_pitch", "zeta_roll", "zeta_pitch", "omega_roll", "omega_pitch",
                      "gain_roll", "gain_pitch", "tau_thrust", "gain_thrust", "delay_attitude", "delay_thrust")
@@ -282,7 +281,9 @@ class PlantSettings:
             raise ParameterError(f"noise_std={ns.tolist()} must be >= 0")
         put("noise_std", tuple(float(v) for v in ns))
         put("seed", checks.seed("seed", self.seed))
-        checks.choice("rotorpy_vehicle", self.rotorpy_vehicle, ROTORPY_VEHICLES)
+        if self.kind == "rotorpy" or self.rotorpy_vehicle != "crazyflie":
+            from .rotorpy_plant import ROTORPY_VEHICLES          # rotorpy_plant does not import this module
+            checks.choice("rotorpy_vehicle", self.rotorpy_vehicle, ROTORPY_VEHICLES)
         put("rotorpy_params", _param_overrides(self.rotorpy_params, "rotorpy_params"))
         if self.kind != "rotorpy" and (self.rotorpy_vehicle != "crazyflie" or self.rotorpy_params):
             raise ParameterError("rotorpy_vehicle and rotorpy_params choose rotorpy's vehicle: they need "

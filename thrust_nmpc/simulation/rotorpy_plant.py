@@ -108,6 +108,8 @@ HONOURED = ("kind", "rotorpy_vehicle", "rotorpy_params", "delay_steps", "gain_th
             "noise_std", "measure_attitude", "measure_thrust", "attitude_noise_std", "thrust_noise_std", "seed")
 #: the integrator of the default fast path (module doc); any other name is a solve_ivp method
 FAST_INTEGRATOR = "rk4"
+#: rotorpy's parameter sets the plant offers (``rotorpy.vehicles.<name>_params``)
+ROTORPY_VEHICLES = ("crazyflie", "crazyfliebrushless")
 
 
 def require_rotorpy():
@@ -123,7 +125,6 @@ def require_rotorpy():
 def vehicle_params(name: str = "crazyflie") -> dict:
     """A copy of one of rotorpy's parameter sets: ``"crazyflie"`` (``rotorpy.vehicles.crazyflie_params``,
     the Crazyflie 2.0) or ``"crazyfliebrushless"`` (``crazyfliebrushless_params``)."""
-    from .plant import ROTORPY_VEHICLES
     checks.choice("rotorpy_vehicle", name, ROTORPY_VEHICLES)
     require_rotorpy()
     import importlib
