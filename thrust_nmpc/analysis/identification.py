@@ -742,6 +742,12 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
         base_vehicle = Path(bases.pop())
     else:
         base_vehicle = Path(locate(vehicle, "models", "vehicle file")).resolve()
+    dt = load_vehicle(base_vehicle).dt
+    for key in ("delay_attitude", "delay_thrust"):   # the model's dead times are shorter than a sample
+        if values.get(key, 0.0) >= dt:
+            notes.append(f"{key}: the fitted dead time {values[key]:g} s is a whole sample or more (Δt = {dt:g} s); "
+                         f"written as {0.999 * dt:.4g} s (a longer one belongs in delay_steps)")
+            values[key] = round(0.999 * dt, 4)
     body = [f"# written by thrust-nmpc identify{(' from ' + source) if source else ''}: {base_vehicle.name} with the "
             "identified inner loop", *[f"# note: {n}" for n in (*report.notes, *notes)],
             f"base = {_toml_value(str(base_vehicle))}", f"[{SNIPPET_TABLE}]"]

@@ -66,8 +66,7 @@ ATTITUDE_GAINS = (0.9, 1.1)
 MOTOR_LAGS = (0.05, 0.15)
 THRUST_GAINS = (0.95, 1.05)
 WIND = (0.0, 0.3, 0.0)        # a steady lateral acceleration [m/s²] (offset-free control)
-#: corners of the own family (labels and changes to the nominal); the worst of the one-factor
-#: levels together
+#: corners of the own family (labels and changes to the nominal): the worst one-factor levels together
 OWN_CORNERS = (
     ("τ 0.25 s + dead 40 ms + motor 0.15 s", {"tau_roll": 0.25, "tau_pitch": 0.25, "delay_attitude": 0.04,
                                               "delay_thrust": 0.04, "tau_thrust": 0.15}),
@@ -77,6 +76,10 @@ OWN_CORNERS = (
                                            "gain_pitch": 0.9, "gain_thrust": 0.95}),
     ("τ 0.06 s + gain 1.1 + motor 0.05 s", {"tau_roll": 0.06, "tau_pitch": 0.06, "gain_roll": 1.1,
                                             "gain_pitch": 1.1, "tau_thrust": 0.05}),
+    # found worst by the first full matrix (today's controllers): the fast and the ringing loops
+    ("τ 0.06 s + dead 40 ms", {"tau_roll": 0.06, "tau_pitch": 0.06, "delay_attitude": 0.04, "delay_thrust": 0.04}),
+    ("ζ 0.5, 63 % 0.10 s + gain 1.1 + motor 0.05 s", {"order": 2, "zeta": 0.5, "t63": 0.10, "gain_roll": 1.1,
+                                                      "gain_pitch": 1.1, "tau_thrust": 0.05}),
 )
 GAIN_SCALES = (0.5, 2.0)
 #: the targets of the matrix (module doc)
