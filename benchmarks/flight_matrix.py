@@ -45,7 +45,11 @@ def _identified_table(df: pd.DataFrame) -> pd.DataFrame:
         return pd.DataFrame()
     g = df[(df["variant"] == "identified") & df[cols[0]].notna()]
     keep = ["cell", "controller", "t63_roll_s", "t63_thrust_s"] + cols
-    t = g[[c for c in keep if c in g.columns]].drop_duplicates(["cell", "controller"])
+    t = g[[c for c in keep if c in g.columns]].drop_duplicates(["cell", "controller"]).copy()
+    if {"id_roll_tau", "t63_roll_s"} <= set(t.columns):           # the criterion: within 20 % of the 63 % time
+        t["roll τ / measured 63 % − 1"] = t["id_roll_tau"] / t["t63_roll_s"] - 1.0
+    if {"id_thrust_tau", "t63_thrust_s"} <= set(t.columns):
+        t["thrust τ / measured 63 % − 1"] = t["id_thrust_tau"] / t["t63_thrust_s"] - 1.0
     return t.rename(columns={c: c[3:] for c in cols})
 
 
@@ -67,6 +71,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", default=None, help="a running Dask scheduler (tcp://host:port)")
     ap.add_argument("--restart", action="store_true", help="discard the store's earlier results")
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--from-csv", default=None, metavar="MATRIX_CSV",
+                    help="rebuild the report from a matrix.csv of an earlier run (no closed loop is flown)")
     args = ap.parse_args(argv)
     store = Path(args.store or os.path.join("out", "flight-matrix-store", args.family + ("-quick" if args.quick else "")))
     out = Path(args.out)
@@ -79,6 +85,13 @@ def main(argv=None) -> int:
         print(f"flight_matrix: error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    if args.from_csv:
+        try:
+            df = pd.read_csv(args.from_csv)
+        except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            print(f"flight_matrix: error: --from-csv {args.from_csv}: {exc}", file=sys.stderr)
+            return 2
+        return _report(df, args, out, f"Rebuilt from {args.from_csv}")
 
     def progress(p):
         print(f"\r{p.line()}", end="", file=sys.stderr, flush=True)
@@ -100,6 +113,13 @@ def main(argv=None) -> int:
     if not len(df):
         print("flight_matrix: no run completed", file=sys.stderr)
         return 1
+    return _report(df, args, out, f"{res.workers} worker(s) on {platform.processor() or platform.machine()} "
+                   f"({os.cpu_count()} cores), load average {os.getloadavg()[0]:.1f} at the end; "
+                   f"{time.perf_counter() - t0:.0f} s ({res.computed} tasks computed, {res.reused} reused)")
+
+
+def _report(df: pd.DataFrame, args, out: Path, how: str) -> int:
+    """Write the report of the runs ``df`` (module doc)."""
     folder = out / "flight-robustness"
     folder.mkdir(parents=True, exist_ok=True)
     df.to_csv(folder / "matrix.csv", index=False)
@@ -112,13 +132,12 @@ def main(argv=None) -> int:
             name = "heatmap.png" if len(fams) == 1 else f"heatmap-{fam}.png"
             heatmap(df[df["family"] == fam], folder / name, TARGETS, title=f"Flight robustness matrix: family {fam}")
             figures.append(f"flight-robustness/{name}")
+    controllers = list(dict.fromkeys(df["controller_file"].astype(str))) if "controller_file" in df.columns \
+        else args.controllers
     head = (f"# Flight robustness matrix\n\nRegenerate with `.venv/bin/python benchmarks/flight_matrix.py "
-            f"--family {args.family} --out {args.out}{' --quick' if args.quick else ''}`.  Controllers: "
-            f"{', '.join(f'`{c}`' for c in args.controllers)}; {args.steps} steps, one-step delay, the files' x0.  "
-            f"{res.workers} worker(s) on {platform.processor() or platform.machine()} ({os.cpu_count()} cores), "
-            f"load average {os.getloadavg()[0]:.1f} at the end; {time.perf_counter() - t0:.0f} s "
-            f"({res.computed} tasks computed, {res.reused} reused).  Computing times are contended when "
-            "several workers share the cores.\n")
+            f"--family {args.family} --identify {args.identify} --out {args.out}{' --quick' if args.quick else ''}`.  "
+            f"Controllers: {', '.join(f'`{c}`' for c in controllers)}; {args.steps} steps, one-step delay, the files' "
+            f"x0.  {how}.  Computing times are contended when several workers share the cores.\n")
     text = matrix_markdown(df, s, TARGETS, head=head, figure=None, identified=_identified_table(df))
     if figures:
         text = text.replace("## Summary per controller\n", "".join(f"![heat map]({f})\n\n" for f in figures)
