@@ -187,9 +187,10 @@ class PlantSettings:
         Seed of the yaw random walk and of the measurement noise.
     rtol, atol : float
         Tolerances of ``solve_ivp``.
-    kind : {"simulated", "rotorpy"}
-        Which simulator: :class:`SimulatedPlant` (this module) or rotorpy
-        (:mod:`.rotorpy_plant`, which honours only the fields it names).
+    kind : {"simulated", "rotorpy", "firmware"}
+        Which simulator: :class:`SimulatedPlant` (this module), rotorpy (:mod:`.rotorpy_plant`) or
+        the firmware-style Crazyflie (:mod:`.firmware_plant`); the last two honour only the fields
+        they name (the experimental conditions) and simulate the vehicle themselves.
     rotorpy_vehicle : {"crazyflie", "crazyfliebrushless"}
         rotorpy's parameter set (``rotorpy.vehicles.<name>_params``); rotorpy only.
     rotorpy_params : dict
