@@ -115,8 +115,8 @@ def heatmap(df: pd.DataFrame, path, targets: dict, title: str = "Flight robustne
         ax.set_yticklabels(cells, fontsize=7)
     cb = fig.colorbar(im, ax=axes[0].tolist(), shrink=0.6, pad=0.01)
     cb.set_label("convergence time [s]")
-    fig.suptitle(title, fontsize=11, y=1.0 + 0.9 / fig.get_figheight())
-    fig.text(0.5, 1.0 + 0.45 / fig.get_figheight(), "   ".join(f"{k}: {v}" for k, v in SHORT_MARKS.items()),
+    fig.suptitle(title, fontsize=11, y=1.0 + 0.55 / fig.get_figheight())
+    fig.text(0.5, 1.0 + 0.25 / fig.get_figheight(), "   ".join(f"{k}: {v}" for k, v in SHORT_MARKS.items()),
              fontsize=7, ha="center")
     fig.savefig(Path(path), dpi=130, bbox_inches="tight")
     plt.close(fig)
