@@ -261,11 +261,14 @@ def test_a_log_one_row_late_is_detected_and_a_drifting_response_refused(closed_l
         check_fit(fit_first_order(u, np.cumsum(u), 0.1, delay=False, axis="pitch", command="theta",
                                   response="theta_true"), 4.0)
     deg = closed_loop_log.assign(phi_true=np.degrees(closed_loop_log["phi_true"]))
+    r = identify_log(deg)                               # roll refused, the other axes fitted
+    assert r.refused == ("roll",) and list(r.axes) == ["pitch", "thrust"]
+    assert any("axis roll" in n and "gain 57" in n and "far from 1" in n and "same unit" in n for n in r.notes)
     with pytest.raises(ParameterError, match="axis roll .*gain 57.* far from 1.*same unit"):
-        identify_log(deg)
+        identify_log(deg, axes=["roll"])                # asked for: the log is refused
     neg = closed_loop_log.assign(phi_true=-closed_loop_log["phi_true"])
     with pytest.raises(ParameterError, match="axis roll .*not positive"):
-        identify_log(neg)
+        identify_log(neg, axes=["roll", "thrust"])
 
 
 def test_identify_writes_files_that_fly(closed_loop_log, tmp_path, capsys):

@@ -517,12 +517,13 @@ def choose_order(first: AxisFit, second: AxisFit) -> tuple[int, str]:
 @dataclass(frozen=True)
 class IdentificationReport:
     """Every fit of a log (:func:`identify_log`): per axis an :class:`AxisReport`, the log's
-    period and length, and the alignment notes."""
+    period and length, the notes (alignment, refused axes) and the axes refused."""
 
     axes: dict
     sample_s: float
     samples: int
     notes: tuple = ()
+    refused: tuple = ()
 
     def summary(self) -> dict:
         """Flat values (the flight matrix's columns): per axis the order, the chosen fit's 63 % time,
@@ -620,13 +621,15 @@ class IdentificationReport:
 def identify_log(df: pd.DataFrame, axes=None, max_delay_s: float = 0.1, order: str = "auto") -> IdentificationReport:
     """Every fit of the log ``df`` (module doc): per axis the first-order fits without and with
     dead time, the second-order fits, the order the log supports (``order="auto"``; ``"1"`` or
-    ``"2"`` impose it), after the alignment check; implausible fits are refused."""
+    ``"2"`` impose it), after the alignment check.  An implausible fit (:func:`check_fit`) refuses
+    its axis: with ``axes`` given, the log (a ParameterError); else the axis is left out with a
+    note (``refused``), and the log only when no axis is left."""
     checks.choice("order", str(order), ("auto", "1", "2"))
     checks.number("max_delay_s", max_delay_s, low=0.0)
     data, dt, found = prepare_log(df, axes)
     found = _moving(data, found, axes)
     duration = dt * len(data)
-    out, notes = {}, []
+    out, notes, refused = {}, [], []
     for axis, (c, m) in found.items():
         u, y = data[c].to_numpy(), data[m].to_numpy()
         lead = lead_samples(u, y, dt)
@@ -639,8 +642,15 @@ def identify_log(df: pd.DataFrame, axes=None, max_delay_s: float = 0.1, order: s
         f1d = replace_lead(fit_first_order(u, y, dt, delay=True, max_delay_s=max_delay_s, **kw), lead)
         f2 = replace_lead(fit_second_order(u, y, dt, delay=False, start=f1, **kw), lead)
         f2d = replace_lead(fit_second_order(u, y, dt, delay=True, max_delay_s=max_delay_s, start=f1d, **kw), lead)
-        for f in (f1, f1d):
-            check_fit(f, duration)
+        try:
+            for f in (f1, f1d):
+                check_fit(f, duration)
+        except ParameterError as exc:
+            if axes is not None:                 # an axis the user asked for: the log is refused
+                raise
+            refused.append(axis)
+            notes.append(f"not identified: {exc}")
+            continue
         if order == "auto":
             chosen, reason = choose_order(f1d, f2d)
         else:
@@ -654,7 +664,9 @@ def identify_log(df: pd.DataFrame, axes=None, max_delay_s: float = 0.1, order: s
                     raise
                 chosen, reason = 1, f"order 1: the second-order fit is refused ({exc})"
         out[axis] = AxisReport(f1, f1d, f2, f2d, chosen, reason)
-    return IdentificationReport(out, dt, len(data), tuple(notes))
+    if not out:
+        raise ParameterError("no axis of the log can be identified: " + "; ".join(n for n in notes if n.startswith("not ")))
+    return IdentificationReport(out, dt, len(data), tuple(notes), tuple(refused))
 
 
 def replace_lead(f: AxisFit, lead: int) -> AxisFit:

@@ -23,10 +23,11 @@ controller file per ``--scenario`` (default the nominal Crazyflie pair, ``experi
 ``experiment-u-nmpc``) that flies with it; each is loaded back (certified) before the command
 returns.
 
-Exit code 0 when every fit explains the log (R² >= ``--min-r2``), 1 when one does not, 2 on a bad
-log (missing columns, too short, blank cells, irregular time) or a fit that cannot be an inner loop
-(a time constant longer than the log, a gain that is not positive or far from 1): the message
-names it.
+Exit code 0 when every fit explains the log (R² >= ``--min-r2``); 1 when one does not, or when an
+axis is refused (a fit that cannot be an inner loop: a time constant longer than the log, a gain
+that is not positive or far from 1 — the note names it; with ``--axes`` a refused axis is an error
+instead); 2 on a bad log (missing columns, too short, blank cells, irregular time) or when no axis
+can be identified: the message names it.
 """
 
 from __future__ import annotations
@@ -138,5 +139,6 @@ def run(args) -> int:
     if poor:
         print(f"warning: the fitted model explains less than R² = {args.min_r2:g} of axis "
               f"{', '.join(poor)}: check the log (excitation, units, columns) before using the fit", file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_OK
+    if report.refused:
+        print(f"warning: axis {', '.join(report.refused)} refused (see the note): not fitted, not written", file=sys.stderr)
+    return EXIT_FAILED if poor or report.refused else EXIT_OK
