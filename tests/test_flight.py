@@ -196,7 +196,7 @@ def test_flight_spec_errors(vehicle):
     with pytest.raises(ParameterError, match=r"inner_loop\] keys \['tau_yaw'\]"):
         spec_from_dict({"scheme": "nmpc-t", "model": "inner-loop", "vehicle": "crazyflie2", "Q": 1.0, "R": 0.1,
                         "N": 8, "inner_loop": {"tau_yaw": 0.1}})
-    with pytest.raises(ParameterError, match="inner_loop.tau_roll=-0.1 must be >= 0"):
+    with pytest.raises(ParameterError, match="inner_loop.tau_roll=-0.1 must be a number >= 0"):
         spec_from_dict({"scheme": "nmpc-t", "model": "inner-loop", "vehicle": "crazyflie2", "Q": 1.0, "R": 0.1,
                         "N": 8, "inner_loop": {"tau_roll": -0.1}})
     with pytest.raises(ParameterError, match="model='quadrotor' is not one of"):
