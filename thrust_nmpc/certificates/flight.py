@@ -1,20 +1,26 @@
-"""Stability ingredients of the inner-loop-aware designs (issue 10): the quasi-infinite-horizon
-construction of Chen & Allgöwer (Automatica 34 (1998) 1205-1217), in its discrete-time form, for
-the model of :mod:`thrust_nmpc.model.inner_loop`, and a relaxed-dynamic-programming horizon
-certificate for u-NMPC around the same local controller.  numpy/scipy only.
+"""Stability ingredients of the inner-loop-aware designs: the quasi-infinite-horizon construction
+of Chen & Allgöwer (Automatica 34 (1998) 1205-1217), in its discrete-time form, for the model of
+:mod:`thrust_nmpc.model.inner_loop` (first- or second-order attitude responses, dead times, the
+previous set-point as a state), and a relaxed-dynamic-programming horizon certificate for u-NMPC
+around the same local controller.  numpy/scipy only.
 
 The paper's terminal ingredients rest on the exact feedback linearisation (22), which needs the
-attitude to follow its set-point instantly.  With the inner-loop lags it does not exist; instead
-(``docs/flight-certificates.md`` has the argument in full):
+attitude to follow its set-point instantly.  With the inner loop's dynamics it does not exist;
+instead (``docs/flight-certificates.md`` has the argument in full):
 
+0. **Stage cost** on the deviation e (from the target) and σ = s − s_s:
+   ℓ(e, σ) = eᵀQe + σᵀRσ + (σ − S e)ᵀ R_Δ (σ − S e), S e = s_prev − s_s, so that the last term is
+   the set-point rate cost ‖s − s_prev‖²_{R_Δ} (do-mpc's ``rterm``; zero without it).  A quadratic
+   form of (e, σ) with a cross term: ℓ(e, Ke) = eᵀQ*e with Q* = [I; K]ᵀ W_ℓ [I; K]
+   (:meth:`FlightSpec.cost_matrix`).
 1. **Local controller**: the LQR gain K of the linearisation (A, B) at hover (yaw frame, d = 0;
-   :func:`~thrust_nmpc.model.inner_loop.linear_structure`) for the stage cost (Q, R):
+   :func:`~thrust_nmpc.model.inner_loop.linear_structure`) for ℓ (with its cross term):
    s = s_s + K e, e the deviation from the target (:func:`~thrust_nmpc.model.inner_loop.deviation_terms`).
 2. **Terminal cost** F(e) = eᵀPe with P = κ P_lqr, κ > 1: P solves the Lyapunov equation
-   A_Kᵀ P A_K − P = −κ Q*,  A_K = A + BK,  Q* = Q + KᵀRK  (P_lqr solves it with κ = 1).
+   A_Kᵀ P A_K − P = −κ Q*,  A_K = A + BK  (P_lqr solves it with κ = 1).
 3. **Terminal set** X_f = {eᵀPe <= δ} with δ the largest level such that
    (i) the local input lies in U (4) on X_f — exact, by support functions, for every steady state
-       of a bias ‖d‖ <= ``disturbance_bound``;
+       of a bias ‖d‖ <= ``disturbance_bound`` — and, with rate limits r, |(K − S)e| <= r (exact);
    (ii) the decrease F(e⁺) − F(e) + ℓ(e, Ke) <= 0 holds on X_f, proved by splitting e⁺ into the
        linearisation at the biased steady state and the second-order remainder φ₂: the linear part
        is bounded over a box containing every biased Jacobian by a vertex enumeration (the bound
@@ -24,16 +30,18 @@ attitude to follow its set-point instantly.  With the inner-loop lags it does no
        F(e⁺) − F(e) + ℓ <= ℓ · (−μ + √δ γ·g + λ_ℓ δ Γ₂) <= 0.
        This is Assumption 1 / (13): X_f is invariant and NMPC-t is stable (Theorem 1's argument,
        for every ψ: the dynamics in the yaw frame do not depend on ψ).
-4. **u-NMPC**: on X_f the local controller gives V_k(e) <= γ_k ℓ*(e) with
-   γ_1 = 1,  γ_k = λmax(Q^-½ P Q^-½) · min(1, λ_ℓ (1 − ρ^k)/(1 − ρ)),  λ_ℓ = λmax(P^-½ Q* P^-½),
+4. **u-NMPC**: with ℓ*(e) = min_σ ℓ(e, σ) >= eᵀQ_ℓe (Q_ℓ = Q + Sᵀ(R⁻¹ + R_Δ⁻¹)⁻¹S, the
+   unconstrained minimum over σ; = Q without the previous set-point), on X_f the local controller
+   gives V_k(e) <= γ_k ℓ*(e) with
+   γ_1 = 1,  γ_k = λmax(Q_ℓ^-½ P Q_ℓ^-½) · min(1, λ_ℓ (1 − ρ^k)/(1 − ρ)),  λ_ℓ = λmax(P^-½ Q* P^-½),
    ρ = 1 − q (the decrease in 3 gives F(e_{i+1}) <= ρ F(e_i) and Σ_{i<k} ℓ_i <= F(e)); Grüne's LP
    (:func:`~.horizon.alpha_lp`) turns them into the smallest certified horizon, on the sublevel
-   set {V_N <= δ / λmax(Q^-½ P Q^-½)} (the chain of :mod:`.horizon`).
+   set {V_N <= δ / λmax(Q_ℓ^-½ P Q_ℓ^-½)} (the chain of :mod:`.horizon`).
 
 What is proved and what is sampled: the bounds of 3 and the support functions are proofs about
 the prediction model (up to floating point); :func:`thrust_nmpc.certificates.flight_audit.audit_flight_design`
-checks (i), the decrease, the contraction and the remainder bound itself at sampled states, yaws
-and biases with the model's own numpy step.
+checks (i), the rate limits, the decrease, the contraction and the remainder bound itself at
+sampled states, yaws and biases with the model's own numpy step.
 """
 
 from __future__ import annotations
@@ -44,8 +52,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from .. import checks
 from ..errors import CertificateError, ParameterError
 from ..linalg import eig_max, eig_min, matrix, require_definite
+from ..model.costs import quadratic_form
 from ..model.inner_loop import InnerLoop, Layout, LinearStructure, linear_structure
 from ..model.vehicle import Vehicle
 from .design import SCHEMES, certify
@@ -63,10 +73,16 @@ class FlightSpec:
         g, Δt and the input set U (4) of the set-points.
     loop : InnerLoop
         The inner loop's lags and gains (:mod:`thrust_nmpc.model.inner_loop`).
-    Q_state : array (nz, nz)
-        Stage weight of the steered states (p, v, φ, θ, [T]) (8); positive definite.
+    Q_state : array (n, n)
+        Stage weight of the vehicle's states (p, v, φ, θ, [T], [φ̇, θ̇]) (8); positive definite.
     R : array (3, 3)
         Stage weight of the set-points' deviation from their target (8); positive definite (LQR).
+    rate_weight : array (3, 3)
+        R_Δ: weight of the set-point rate ‖s − s_prev‖² (do-mpc's ``rterm``); positive
+        semi-definite, 0 = none; positive definite whenever the model carries the previous
+        set-point (a rate cost, rate limits or a dead time of the inner loop).
+    rate_limit : array (3,) or None
+        |s − s_prev| <= rate_limit per sample (T [m/s²], φ, θ [rad]; inf: none in a channel).
     N : int
         Prediction horizon.
     kappa : float
@@ -89,6 +105,8 @@ class FlightSpec:
     offset_free: bool = True
     disturbance_bound: float = 0.5
     name: str = "flight design"
+    rate_weight: np.ndarray | float = 0.0
+    rate_limit: np.ndarray | None = None
 
     def __post_init__(self):
         if self.scheme not in SCHEMES:
@@ -97,9 +115,25 @@ class FlightSpec:
             raise ParameterError(f"vehicle={self.vehicle!r} must be a Vehicle")
         if not isinstance(self.loop, InnerLoop):
             raise ParameterError(f"loop={self.loop!r} must be an InnerLoop")
-        nz = self.layout.nz
-        object.__setattr__(self, "Q_state", require_definite("Q", matrix("Q", self.Q_state, nz)))
+        object.__setattr__(self, "rate_weight", require_definite("rate_weight", matrix("rate_weight", self.rate_weight, 3),
+                                                                 semi=True))
+        if self.rate_limit is not None:
+            lim = checks.vector("rate_limit", self.rate_limit, finite=False)
+            lim = np.full(3, float(lim)) if lim.ndim == 0 else lim
+            if lim.shape != (3,) or np.any(np.isnan(lim)) or np.any(lim <= 0):
+                raise ParameterError(f"rate_limit={lim.tolist()} must be a number or 3 numbers > 0 per sample "
+                                     f"(T [m/s²], roll, pitch [rad]; inf: no limit)")
+            object.__setattr__(self, "rate_limit", None if np.all(np.isinf(lim)) else lim)
+        n = self.layout.n_physical
+        object.__setattr__(self, "Q_state", require_definite("Q", matrix("Q", self.Q_state, n)))
         object.__setattr__(self, "R", require_definite("R", matrix("R", self.R, 3)))
+        if self.layout.setpoint and eig_min(self.rate_weight) <= 1e-12 * max(1.0, float(np.abs(self.rate_weight).max())):
+            why = "; ".join(w for w, on in (("a dead time of the inner loop", self.loop.delayed),
+                                             ("rate limits", self.rate_limit is not None),
+                                             ("a rate cost", True)) if on)
+            raise ParameterError(f"rate_weight={self.rate_weight.diagonal().tolist()} (diagonal) must be positive definite: "
+                                 f"the model carries the previous set-point ({why}) and the certificates "
+                                 f"weigh it through the rate cost")
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ParameterError(f"N={self.N!r} must be an integer >= 1")
         object.__setattr__(self, "N", int(self.N))
@@ -117,17 +151,58 @@ class FlightSpec:
         object.__setattr__(self, "disturbance_bound", float(b) if self.offset_free else 0.0)
 
     @property
+    def rates(self) -> bool:
+        """A set-point rate cost or rate limit is part of the design."""
+        return bool(np.any(np.asarray(self.rate_weight) != 0)) or self.rate_limit is not None
+
+    @property
     def layout(self) -> Layout:
-        return Layout(thrust=self.loop.thrust_state, disturbance=self.offset_free)
+        return Layout.of(self.loop, disturbance=self.offset_free, setpoint=self.rates)
 
     @property
     def Q(self) -> np.ndarray:
-        """Stage weight of the prediction model's whole state (the bias block is 0: its deviation
-        from the target is identically 0)."""
-        nx, nz = self.layout.nx, self.layout.nz
+        """Stage weight of the prediction model's whole state (the previous set-point and the bias
+        blocks are 0: the first is weighed by the rate cost, the second has deviation 0)."""
+        nx, n = self.layout.nx, self.layout.n_physical
         Q = np.zeros((nx, nx))
-        Q[:nz, :nz] = self.Q_state
+        Q[:n, :n] = self.Q_state
         return Q
+
+    @property
+    def selector(self) -> np.ndarray:
+        """S (3, nz): S e = s_prev − s_s, the previous set-point's deviation (zeros without it)."""
+        lay = self.layout
+        S = np.zeros((3, lay.nz))
+        if lay.setpoint:
+            S[:, lay.i_setpoint] = np.eye(3)
+        return S
+
+    def cost_matrix(self) -> np.ndarray:
+        """W_ℓ (nz + 3, nz + 3): ℓ(e, σ) = [e; σ]ᵀ W_ℓ [e; σ] on the steered deviation e and
+        σ = s − s_s (module doc, point 0)."""
+        lay, Rd = self.layout, self.rate_weight
+        nz = lay.nz
+        S = self.selector
+        W = np.zeros((nz + 3, nz + 3))
+        W[:lay.n_physical, :lay.n_physical] = self.Q_state
+        W[:nz, :nz] += S.T @ Rd @ S
+        W[nz:, nz:] = self.R + Rd
+        W[:nz, nz:] = -S.T @ Rd
+        W[nz:, :nz] = -Rd @ S
+        return W
+
+    def stage_cost(self, e, sigma) -> np.ndarray:
+        """ℓ(e, σ) (numpy, vectorised over leading axes): e (..., nz), σ (..., 3)."""
+        e, sigma = np.asarray(e, float), np.asarray(sigma, float)
+        return quadratic_form(np.concatenate([e, sigma], axis=-1), self.cost_matrix())
+
+    def least_cost_matrix(self) -> np.ndarray:
+        """Q_ℓ (nz, nz): min over σ of ℓ(e, σ) = eᵀQ_ℓe (unconstrained; a lower bound of ℓ*)."""
+        W = self.cost_matrix()
+        nz = self.layout.nz
+        Qz, N, Rt = W[:nz, :nz], W[:nz, nz:], W[nz:, nz:]
+        Ql = Qz - N @ np.linalg.solve(Rt, N.T)
+        return 0.5 * (Ql + Ql.T)
 
     def replace(self, **changes) -> "FlightSpec":
         from dataclasses import replace
@@ -160,8 +235,9 @@ class FlightDesign:
     q : float          λmin(P^-½ Q* P^-½) (ρ = 1 − q).
     linear : LinearMargin  the linear part of the decrease over the biased steady states (μ = κ − 1 at d = 0).
     delta : float      the level of X_f: min(delta_input, delta_remainder).
-    delta_input, delta_remainder : float   the largest levels for (i) and for (ii).
-    binding : str      which of them binds ("inputs" or "remainder").
+    delta_input, delta_remainder : float   the largest levels for (i) (inputs in U and rate limits) and for (ii).
+    delta_rate : float the largest level for the rate limits alone (inf without them).
+    binding : str      which of them binds ("inputs", "rate limits" or "remainder").
     remainder : RemainderBound  the bound at δ.
     excess : float     the proved bound of (F(e⁺) − F(e) + ℓ)/ℓ on X_f (<= 0: Assumption 1 holds).
     steady_box : (T_s min, T_s max, |φ_s| max, |θ_s| max) over ‖d‖ <= disturbance_bound.
@@ -194,6 +270,7 @@ class FlightDesign:
     alpha: float
     sublevel: float
     P_source: str = field(default="κ P_lqr (DARE)")
+    delta_rate: float = float("inf")
 
     @property
     def P_state(self) -> np.ndarray:
@@ -232,6 +309,8 @@ class FlightDesign:
         s = self.spec
         return {"name": s.name, "scheme": s.scheme, "model": "inner-loop", "N": s.N,
                 "inner_loop": s.loop.to_dict(), "offset_free": s.offset_free,
+                "rate_weight": s.rate_weight.tolist(),
+                "rate_limit": None if s.rate_limit is None else s.rate_limit.tolist(), "delta_rate": self.delta_rate,
                 "disturbance_bound": s.disturbance_bound, "kappa": s.kappa,
                 "K": self.K.tolist(), "P": self.P_state.tolist(), "P_source": self.P_source,
                 "delta": self.delta, "delta_input": self.delta_input, "delta_remainder": self.delta_remainder,
@@ -386,6 +465,16 @@ def _largest_level(ok, hi: float, iters: int = 60) -> float:
     return lo
 
 
+def rate_levels(spec: FlightSpec, K: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The largest levels δ_j for which |(K − S)_j e| <= r_j on {eᵀPe <= δ}: r_j² / ((K − S)_j P⁻¹
+    (K − S)_jᵀ) (support function; inf for a channel without a limit).  (K − S) e = s − s_prev is
+    the local controller's set-point change (the bias cancels)."""
+    if spec.rate_limit is None:
+        return np.full(3, np.inf)
+    G = K - spec.selector
+    return spec.rate_limit**2 / np.einsum("ij,jk,ik->i", G, np.linalg.inv(P), G)
+
+
 def input_margins(spec: FlightSpec, steady_box) -> np.ndarray:
     """Distance of the target set-points s_s = y_s / k to the bounds of U (4), the worst over the
     steady states of ``steady_box``: (thrust, roll, pitch)."""
@@ -402,16 +491,20 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     Raises :class:`CertificateError` when no positive level exists (e.g. a bias bound so large that
     the Jacobian's change alone exceeds the margin κ)."""
     veh, lay = spec.vehicle, spec.layout
-    st = linear_structure(spec.loop, Layout(thrust=lay.thrust, disturbance=False), veh.dt, veh.g)
-    A, B, Q, R = st.A, st.B, spec.Q_state, spec.R
+    st = linear_structure(spec.loop, lay, veh.dt, veh.g)
+    A, B, nz = st.A, st.B, lay.nz
+    W = spec.cost_matrix()                                   # ℓ(e, σ) with its cross term (rate cost)
+    Qt, Nt, Rt = W[:nz, :nz], W[:nz, nz:], W[nz:, nz:]
     try:
-        P_lqr = scipy.linalg.solve_discrete_are(A, B, Q, R)
+        P_lqr = scipy.linalg.solve_discrete_are(A, B, Qt, Rt, s=Nt)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise CertificateError(f"{spec.name}: the LQR Riccati equation has no stabilising solution: {exc}") from None
     P_lqr = 0.5 * (P_lqr + P_lqr.T)
-    K = -np.linalg.solve(R + B.T @ P_lqr @ B, B.T @ P_lqr @ A)
+    K = -np.linalg.solve(Rt + B.T @ P_lqr @ B, B.T @ P_lqr @ A + Nt.T)
     A_K = A + B @ K
-    Q_star = Q + K.T @ R @ K
+    IK = np.vstack([np.eye(nz), K])
+    Q_star = IK.T @ W @ IK
+    Q_star = 0.5 * (Q_star + Q_star.T)
     residual = float(np.max(np.abs(A_K.T @ P_lqr @ A_K - P_lqr + Q_star)))
     P = spec.kappa * P_lqr
     Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
@@ -422,7 +515,8 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
         raise CertificateError(f"{spec.name}: the target set-points of the biases ‖d‖ <= {spec.disturbance_bound:g} "
                                f"reach the bounds of U (margins {margins.tolist()}); lower disturbance_bound")
     Pinv = np.linalg.inv(P)
-    delta_in = float(np.min(margins**2 / np.einsum("ij,jk,ik->i", K, Pinv, K)))
+    delta_rate = float(np.min(rate_levels(spec, K, P)))
+    delta_in = float(min(np.min(margins**2 / np.einsum("ij,jk,ik->i", K, Pinv, K)), delta_rate))
     lin = linear_margin(st, K, P, Q_star, box_s, veh.g)
     if not lin.mu > 0:
         raise CertificateError(
@@ -433,12 +527,12 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     delta = min(delta_in, delta_rem)
     if not delta > 0:
         raise CertificateError(f"{spec.name}: no positive terminal level satisfies the remainder condition")
-    binding = "inputs" if delta_in <= delta_rem else "remainder"
+    binding = ("rate limits" if delta_rate <= delta_in else "inputs") if delta_in <= delta_rem else "remainder"
     rem = remainder_bound(delta, st, K, P, Q_star, box_s)
     excess_at = excess(delta)
     rho = 1.0 - q
-    # u-NMPC: γ_k on X_f (module doc, point 4)
-    Lq = np.linalg.inv(np.linalg.cholesky(Q))
+    # u-NMPC: γ_k on X_f (module doc, point 4), against ℓ*(e) >= eᵀQ_ℓe
+    Lq = np.linalg.inv(np.linalg.cholesky(spec.least_cost_matrix()))
     lam_PQ = eig_max(Lq @ P @ Lq.T)
     lam_l = eig_max(Pmh @ Q_star @ Pmh)
     k = np.arange(1, max(gamma_horizon, spec.N) + 1)
@@ -449,7 +543,7 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     return FlightDesign(spec=spec, structure=st, K=K, P_lqr=P_lqr, Q_star=Q_star, q=float(q), linear=lin,
                         delta=float(delta), delta_input=delta_in, delta_remainder=float(delta_rem), binding=binding,
                         remainder=rem, excess=excess_at, steady_box=box_s, rho=float(rho), lqr_residual=residual, gammas=gam,
-                        N_min=N_min, alpha=float(alpha), sublevel=float(delta / lam_PQ))
+                        N_min=N_min, alpha=float(alpha), sublevel=float(delta / lam_PQ), delta_rate=delta_rate)
 
 
 def flight_verdict(d: FlightDesign, audit=None, N: int | None = None) -> tuple[bool, str]:

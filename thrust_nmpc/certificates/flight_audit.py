@@ -7,11 +7,13 @@ local controller s = s_s + K e and one step of the model's numpy equations
 (:func:`thrust_nmpc.model.inner_loop.step_array` — what the NMPC predicts with), and checks:
 
 (i)   s ∈ U (4)                                             the support-function bound of δ
+(i')  |s − s_prev| <= r (designs with rate limits)          the rate limits' support-function bound
 (ii)  F(e⁺) − F(e) + ℓ(e, s − s_s) <= 0                     Assumption 1 / (13): the decrease
 (iii) F(e⁺) <= ρ F(e)                                       the contraction ρ = 1 − q
 (iv)  (F(e⁺) − F(e) + ℓ)/ℓ <= the proved bound ``excess``   the remainder bound holds at the samples
 
-Margins are positive when the statement holds; (i) in the inputs' units, (ii)-(iii) divided by
+ℓ is the design's stage cost with its rate term (:meth:`~.flight.FlightSpec.stage_cost`).
+Margins are positive when the statement holds; (i), (i') in the inputs' units, (ii)-(iii) divided by
 ‖e‖², (iv) dimensionless.  (iv) checks the proof's arithmetic against the model's own step: a
 sample above the proved bound would mean the structure the proof uses is not the model's.
 """
@@ -28,6 +30,7 @@ from .flight import FlightDesign
 
 CHECKS = {
     "input_admissible": "(i) local input in U (4)",
+    "rate_admissible": "(i') local set-point change within the rate limits",
     "decrease": "(ii) F(e+) - F(e) + l(e, Ke) <= 0 (13)",
     "contraction": "(iii) F(e+) <= rho F(e)",
     "remainder_bound": "(iv) sampled decrease within the proved bound",
@@ -60,11 +63,16 @@ def flight_audit_margins(design: FlightDesign, e: np.ndarray, psi: np.ndarray, d
     ep = deviation_array(xp, psi, loop, lay, veh.g)[0][:, :nz]
     P = design.P_state
     F0, F1 = quadratic_form(e0[:, :nz], P), quadratic_form(ep, P)
-    ell = quadratic_form(e0[:, :nz], spec.Q_state) + quadratic_form(u - s_s, spec.R)
+    ell = spec.stage_cost(e0[:, :nz], u - s_s)
     n2 = np.maximum(np.einsum("ni,ni->n", e, e), 1e-300)
     dec = F1 - F0 + ell
+    if spec.rate_limit is not None:
+        rate = np.min(spec.rate_limit - np.abs(u - x[:, lay.i_setpoint]), axis=1)
+    else:
+        rate = np.full(len(u), np.inf)
     return {
         "input_admissible": np.min(veh.input_margin(u), axis=1),
+        "rate_admissible": rate,
         "decrease": -dec / n2,
         "contraction": (design.rho * F0 - F1) / n2,
         "remainder_bound": design.excess - dec / np.maximum(ell, 1e-300),
@@ -86,6 +94,8 @@ def audit_flight_design(design: FlightDesign, n_states: int = 4000, n_psi: int =
     margins = flight_audit_margins(design, ee, pp, dd)
     checks = []
     for name, statement in CHECKS.items():
+        if name == "rate_admissible" and design.spec.rate_limit is None:
+            continue                                   # no rate limits: nothing to check
         m = margins[name]
         k = int(np.argmin(m))
         checks.append(CheckResult(name, statement, True, float(m[k]), ee[k].copy(), float(pp[k])))

@@ -35,6 +35,8 @@ model (:mod:`thrust_nmpc.certificates.flight`) instead of (1)::
     kappa = 2.0                # P = κ P_lqr
     offset_free = true         # carry and estimate a constant acceleration bias
     disturbance_bound = 0.35   # ‖d‖ [m/s²] over which X_f is certified
+    rate_weight = [0.1, 5, 5]  # optional: cost of the set-point change per sample (T, roll, pitch)
+    rate_limit = [3.0, 0.06, 0.06]   # optional: |s − s_prev| per sample (m/s², rad, rad)
     [inner_loop]               # optional: overrides of the vehicle's (thrust_nmpc.model.inner_loop)
     tau_roll = 0.15
 
@@ -61,7 +63,7 @@ DESIGN_KEYS = {"name", "description", "scheme", "vehicle", "Q", "R", "U", "K1", 
                "P", "delta", "paper", "model"}
 MODELS = ("translational", "inner-loop")
 FLIGHT_DESIGN_KEYS = {"name", "description", "scheme", "model", "vehicle", "Q", "R", "N", "kappa", "offset_free",
-                      "disturbance_bound", "inner_loop", "paper"}
+                      "disturbance_bound", "inner_loop", "paper", "rate_weight", "rate_limit"}
 REQUIRED_FLIGHT_KEYS = {"scheme", "model", "vehicle", "Q", "R", "N"}
 PAPER_KEYS = {"P", "delta", "r2", "rho", "c", "gamma", "N0", "N_U", "table"}
 REQUIRED_DESIGN_KEYS = {"scheme", "vehicle", "Q", "R", "U", "K1", "K2", "M", "N"}
@@ -133,7 +135,7 @@ def flight_spec_from_dict(data: dict, source: str = "design") -> FlightSpec:
     for key, typ in (("kappa", (int, float)), ("disturbance_bound", (int, float)), ("offset_free", bool)):
         if key in data and (not isinstance(data[key], typ) or (typ is not bool and isinstance(data[key], bool))):
             raise ParameterError(f"{source}: {key}={data[key]!r} must be " + ("true or false" if typ is bool else "a number"))
-    kw = {k: data[k] for k in ("kappa", "offset_free", "disturbance_bound") if k in data}
+    kw = {k: data[k] for k in ("kappa", "offset_free", "disturbance_bound", "rate_weight", "rate_limit") if k in data}
     try:
         return FlightSpec(scheme=data["scheme"], vehicle=vehicle, loop=loop, Q_state=data["Q"], R=data["R"],
                           N=data["N"], name=str(data.get("name", Path(source).stem)), **kw)

@@ -79,6 +79,16 @@ class PredictionModel:
         """Add ``m.dynamics[i, j]`` (i ∈ m.Iu, j ∈ m.J) to the Pyomo model ``m``."""
         raise NotImplementedError
 
+    def pyomo_stage_cost(self, m, i: int):
+        """An extra term of the stage cost of stage i (i ∈ m.Iu), a function of x(i) and u(i) only
+        so that the problem stays stage-wise (e.g. the set-point rate cost of a model that carries
+        the previous set-point as a state); default none (0)."""
+        return 0.0
+
+    def pyomo_path_constraints(self, m) -> None:
+        """Add stage-wise constraints ``m.path[i, r]`` (i ∈ m.Iu), each on x(i) and u(i) only (e.g.
+        set-point rate limits); default none.  The compiled paths place row (i, r) in stage i."""
+
     def local_input(self, x, psi) -> np.ndarray:
         """The local controller's input at x (it may lie outside U (4) far from x_e)."""
         raise NotImplementedError

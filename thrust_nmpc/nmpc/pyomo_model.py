@@ -24,7 +24,7 @@ def build_model(problem: NMPCProblem, x0, psi: float = 0.0, yaw_variable: bool =
 
     Components: ``x[i, j]`` (i = 0..N, j = 0..nx-1), ``u[i, l]`` (i = 0..N-1, l = 0..2, bounds (4)),
     mutable ``x0[j]`` and ``psi``, constraints ``initial`` (x(0) = x0), ``dynamics`` (the prediction
-    model's), ``terminal`` (33, NMPC-t only), ``state`` (21, optional), objective ``cost``.
+    model's), ``path`` (the model's stage-wise constraints, if any), ``terminal`` (33, NMPC-t only), ``state`` (21, optional), objective ``cost``.
     Variables are initialised by :func:`~.warmstart.cold_start`.
 
     With ``yaw_variable=True`` (for solvers that compile the model once, e.g.
@@ -56,12 +56,14 @@ def build_model(problem: NMPCProblem, x0, psi: float = 0.0, yaw_variable: bool =
     m.x = pyo.Var(m.I, m.J, initialize=lambda _, i, j: float(X_guess[i, j]))
     m.initial = pyo.Constraint(m.J, rule=lambda m_, j: m_.x[0, j] == m_.x0[j])
     model.pyomo_dynamics(m)
+    model.pyomo_path_constraints(m)
 
-    # ℓ (8) and F (9) of the model's deviations (x(i) − x_e, u(i) − u_e for the paper's model)
+    # ℓ (8) and F (9) of the model's deviations (x(i) − x_e, u(i) − u_e for the paper's model),
+    # plus the model's own stage-wise terms (none for the paper's model)
     ex = model.pyomo_state_deviation
     no_ref = np.zeros(nu)
     running = sum(stage_cost(ex(m, i), model.pyomo_input_deviation(m, i), problem.Q, problem.R, no_ref)
-                  for i in range(N))
+                  + model.pyomo_stage_cost(m, i) for i in range(N))
     if problem.terminal:
         m.terminal_value = pyo.Expression(expr=terminal_cost(ex(m, N), problem.P))
         m.terminal = pyo.Constraint(expr=m.terminal_value <= problem.delta)

@@ -168,7 +168,9 @@ class CasadiNLP:
     any state dimension), variables are ordered stage-wise [x(0), u(0), x(1), ..., x(N)]
     (``ix``, ``iu`` index the states and inputs in ``w``; :meth:`pack`/:meth:`unpack` convert
     plans) and each constraint row carries a tag (kind, stage, index), kind one of ``initial``,
-    ``dynamics``, ``state`` (21), ``terminal`` (7c), ``other``.  The layouts:
+    ``dynamics``, ``state`` (21), ``path`` (the prediction model's stage-wise rows on (x(k), u(k)),
+    :meth:`~..prediction.PredictionModel.pyomo_path_constraints`), ``terminal`` (7c), ``other``.
+    Rows ``state`` and ``path`` of stage k are stage k's own constraints in both layouts.  The layouts:
 
     * ``"fatrop"``: rows [initial, dynamics(0) + state(1), ..., dynamics(N-1) + state(N),
       terminal, other] — what fatrop's structure detection reads;
@@ -308,17 +310,18 @@ class CasadiNLP:
         """Constraint rows of a staged model and their tags, in ``layout`` (class doc)."""
         N, nx = len(model.Iu), len(model.J)
         state = {}
-        if hasattr(model, "state"):
-            for (k, r), c in model.state.items():
-                state.setdefault(k, []).append((r, c))
+        for comp in ("state", "path"):           # (21) on x(k), k >= 1; the model's path rows on (x(k), u(k))
+            if hasattr(model, comp):
+                for (k, r), c in getattr(model, comp).items():
+                    state.setdefault(k, []).append((comp, r, c))
         initial = [(("initial", 0, j), model.initial[j]) for j in range(nx)]
         dyn = lambda i: [(("dynamics", i, j), model.dynamics[i, j]) for j in range(nx)]  # noqa: E731
-        st = lambda k: [(("state", k, r), c) for r, c in state.get(k, [])]  # noqa: E731
+        st = lambda k: [((comp, k, r), c) for comp, r, c in state.get(k, [])]  # noqa: E731
         term = [(("terminal", N, 0), model.terminal)] if hasattr(model, "terminal") else []
         if layout == "fatrop":
-            rows = initial + [row for i in range(N) for row in dyn(i) + st(i + 1)] + term
+            rows = initial + st(0) + [row for i in range(N) for row in dyn(i) + st(i + 1)] + term
         else:
-            rows = dyn(0) + initial + [row for i in range(1, N) for row in dyn(i) + st(i)] + st(N) + term
+            rows = dyn(0) + initial + st(0) + [row for i in range(1, N) for row in dyn(i) + st(i)] + st(N) + term
         known = {id(c) for _, c in rows}
         other = [c for c in model.component_data_objects(pyo.Constraint, active=True) if id(c) not in known]
         if other and layout == "ocp":
@@ -336,6 +339,8 @@ class CasadiNLP:
             return ("dynamics", min(k + 1, self.N - 1), j)
         if kind == "state":
             return ("state", min(k + 1, self.N), j)
+        if kind == "path":
+            return ("path", min(k + 1, self.N - 1), j)
         return tag
 
     @property
