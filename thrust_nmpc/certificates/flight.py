@@ -373,34 +373,167 @@ def _box_vertices(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return out.reshape(-1, *lo.shape)
 
 
+#: the entries of J = ∂a_0/∂(T, φ, θ) of (3) at ψ = 0 (rows a_x, a_y, a_z; columns T, φ, θ) as
+#: coeff · T^a · F(φ) · G(θ), F, G ∈ {"s": sin, "c": cos, "1": 1} (:func:`jacobian_change_enclosure`)
+JACOBIAN_ENTRIES = (((1, 0, "c", "s"), (-1, 1, "s", "s"), (1, 1, "c", "c")),
+                    ((-1, 0, "s", "1"), (-1, 1, "c", "1"), (0, 0, "1", "1")),
+                    ((1, 0, "c", "c"), (-1, 1, "s", "c"), (-1, 1, "c", "s")))
+
+
+def _factor(kind: str, order: int, x: float) -> float:
+    """The value at x of the order-th derivative of sin, cos or 1 (signs exact)."""
+    if kind == "1":
+        return 1.0 if order == 0 else 0.0
+    phase = order + (1 if kind == "c" else 0)           # sin^{(k)}(x) = sin(x + kπ/2), cos(x) = sin(x + π/2)
+    return math.sin(x + phase * math.pi / 2)
+
+
+def _factor_bound(kind: str, order: int, b: float) -> float:
+    """max over |x| <= b (<= π/2) of |order-th derivative of sin, cos or 1|."""
+    if kind == "1":
+        return 1.0 if order == 0 else 0.0
+    sine_like = (order % 2 == 0) == (kind == "s")       # ±sin or ±cos
+    return math.sin(min(b, math.pi / 2)) if sine_like else 1.0
+
+
+def _jacobian_taylor(box: tuple[float, float, float, float], g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(D, half, r): J(y_s) − J(y_e) = D·Δy + r for y_s in ``box``, Δy = y_s − y_e with
+    |Δy| <= ``half`` = (h_T, φ̄, θ̄), D (3, 3, 3) the exact first derivatives of J at y_e
+    (``D[i, j, a]`` = ∂J_ij/∂y_a) and |r_ij| <= ½ |Δy|ᵀ H̄_ij |Δy| <= ``r[i, j]``, H̄ the bounds of
+    the second derivatives of J_ij over the box (Taylor with the Lagrange remainder on the
+    segment [y_e, y_s], inside the convex box)."""
+    T_lo, T_hi, p, t = box
+    half = np.array([max(T_hi - g, g - T_lo), p, t])
+    T_abs = max(abs(T_lo), abs(T_hi))
+    D = np.zeros((3, 3, 3))
+    r = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            c, a, F, G = JACOBIAN_ENTRIES[i][j]
+            if c == 0:
+                continue
+            Tp = g ** a
+            D[i, j] = c * np.array([a * _factor(F, 0, 0.0) * _factor(G, 0, 0.0),
+                                    Tp * _factor(F, 1, 0.0) * _factor(G, 0, 0.0),
+                                    Tp * _factor(F, 0, 0.0) * _factor(G, 1, 0.0)])
+            Ta = T_abs ** a
+            fb = lambda k: _factor_bound(F, k, p)  # noqa: E731
+            gb = lambda k: _factor_bound(G, k, t)  # noqa: E731
+            H = abs(c) * np.array([[0.0, a * fb(1) * gb(0), a * fb(0) * gb(1)],
+                                   [a * fb(1) * gb(0), Ta * fb(2) * gb(0), Ta * fb(1) * gb(1)],
+                                   [a * fb(0) * gb(1), Ta * fb(1) * gb(1), Ta * fb(0) * gb(2)]])
+            r[i, j] = 0.5 * half @ H @ half
+    return D, half, r
+
+
+def _ball_polytope(n_directions: int = 32) -> np.ndarray:
+    """Vertices of a polytope containing the unit ball: the intersection of the half-spaces
+    uᵀz <= 1 tangent to the sphere at ``n_directions`` Fibonacci points (32: 60 vertices, radius <= 1.13)."""
+    from scipy.spatial import HalfspaceIntersection
+    k = np.arange(n_directions) + 0.5
+    z = 1 - 2 * k / n_directions
+    a = math.pi * (1 + 5 ** 0.5) * k
+    U = np.c_[np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z]
+    H = HalfspaceIntersection(np.c_[U, -np.ones(len(U))], np.zeros(3))
+    V = H.intersections
+    if not np.all(U @ V.T <= 1 + 1e-9) or np.min(np.linalg.norm(V, axis=1)) < 1 - 1e-9:
+        raise CertificateError("the polytope around the ball of biases is not what it should be")
+    return V
+
+
+def jacobian_change_enclosure(bound: float, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """An enclosure of the biased Jacobian changes J(y_s(d)) − J(y_e), ‖d‖ <= ``bound``, that keeps
+    the correlation of the entries (all driven by the same three numbers, and ‖d‖ <= d̄ rather than a
+    box of them): returns (L, R) with every change in {L z : z ∈ Z} ⊕ {|R'| <= R}, Z a polytope
+    containing the ball ‖z‖ <= d̄ (its vertices: :func:`_ball_polytope`), L = D·G (:func:`_jacobian_taylor`),
+    G the map z = (gθ, −gφ, ΔT) ↦ Δy.  Why: a_0(y_s) = −d, and a_0(y) = (T cφ sθ, −T sφ,
+    T cφ cθ − g) = z + ε with |ε| <= (d̄ sin θ̄ + g((1 − cos φ̄) sin θ̄ + θ̄ − sin θ̄),
+    d̄ sin φ̄ + g(φ̄ − sin φ̄), T_max(1 − cos φ̄ cos θ̄)) on the box of :func:`steady_state_box`, so
+    z ∈ Ball(d̄) ⊕ box(ε) and Δy = G z; with the Taylor remainder r of J,
+    J(y_s) − J(y_e) ∈ L·Ball(d̄) ⊕ box(|L| ε + r).  Returns (vertices of L·Z (n, 3, 3), R (3, 3))."""
+    g, b = vehicle.g, bound
+    box = steady_state_box(vehicle, b)
+    D, half, r = _jacobian_taylor(box, g)
+    _, T_hi, p, t = box
+    eps = np.array([b * math.sin(t) + g * ((1 - math.cos(p)) * math.sin(t) + t - math.sin(t)),
+                    b * math.sin(p) + g * (p - math.sin(p)),
+                    T_hi * (1 - math.cos(p) * math.cos(t))])
+    G = np.array([[0.0, 0.0, 1.0], [0.0, -1.0 / g, 0.0], [1.0 / g, 0.0, 0.0]])   # Δy = (ΔT, φ, θ) = G z
+    L = np.einsum("ija,ab->ijb", D, G)
+    Z = b * _ball_polytope()
+    return np.einsum("ijb,vb->vij", L, Z), np.abs(L) @ eps + r
+
+
+def _enclosure_vertices(lin: np.ndarray, R: np.ndarray, enumerate_entries: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices (n, 3, 3) of conv(lin) ⊕ {|R'_ij| <= R_ij} over the ``enumerate_entries``
+    largest entries of R (a superset of the extreme points of that set: enough for the maximum of
+    a convex function), and the rest of R (3, 3), which :func:`_vertex_maxima` bounds by norms."""
+    order = np.argsort(R.ravel())[::-1]
+    keep = np.zeros(9, bool)
+    keep[order[:enumerate_entries]] = True
+    keep &= R.ravel() > 0
+    Rk = np.where(keep.reshape(3, 3), R, 0.0)
+    rv = _box_vertices(-Rk, Rk)                                        # (2^m, 3, 3)
+    return (lin[:, None] + rv[None]).reshape(-1, 3, 3), R - Rk
+
+
 @dataclass(frozen=True, eq=False)
 class LinearMargin:
     """The linear part of the decrease condition over the biased steady states, measured against
     ℓ(e, Ke) = eᵀQ*e (module doc): ``mu`` = −max_E λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½) and
     ``g`` (6,) with g_i = max_E ‖P^-½ A_Eᵀ P E_i‖ (E_i the i-th position/velocity unit vector), over
-    the vertices E of the box of J(y_s) − J(y_e), A_E = A_K + Σ_n W_n E N_n.  Both are convex in E,
-    so their vertex maxima bound the whole box.  At d = 0, μ = κ − 1 exactly."""
+    the vertices E of a convex set containing every J(y_s) − J(y_e), A_E = A_K + Σ_n W_n E N_n.
+    Both are convex in E, so their vertex maxima bound the whole set.  Two enclosures are used,
+    and each number is the better of the two bounds: the entrywise box
+    (:func:`jacobian_change_intervals`) and the image of the ball of biases with a remainder box
+    (:func:`jacobian_change_enclosure`).  At d = 0, μ = κ − 1 exactly."""
 
     mu: float
     g: np.ndarray
     vertices: int
 
 
-def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
-                  steady_box: tuple[float, float, float, float], g: float) -> LinearMargin:
+def _vertex_maxima(st: LinearStructure, K, P, Q_star, V, rest=None) -> tuple[float, np.ndarray]:
+    """(max λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½), max row norms g) over E ∈ conv(V) ⊕ {|R'| <= rest}
+    (class doc of LinearMargin): the maxima over the vertices V (n, 3, 3), and for the entries of
+    ``rest`` a perturbation bound — with Δ = Σ_ij R'_ij B_ij (B_ij the model's matrix of entry ij) and
+    ρ = Σ_ij rest_ij ‖P^½ B_ij Q*^-½ᵀ‖ >= ‖P^½ Δ Q*^-½ᵀ‖, λmax grows by at most
+    2ρ‖P^½ A_E Q*^-½ᵀ‖ + ρ² (Weyl's inequality) and g_i by Σ_ij rest_ij ‖P^-½ B_ijᵀ P e_i‖."""
     Lq = np.linalg.inv(np.linalg.cholesky(Q_star))           # Q*^-½ (a congruence: same λmax sign)
-    Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
+    Ph = scipy.linalg.sqrtm(P).real
+    Pmh = np.linalg.inv(Ph)
     N = st.Mz + st.Ms @ K
     A_K = st.A + st.B @ K
-    lo, hi = jacobian_change_intervals(steady_box, g)
+    rho, grow = 0.0, np.zeros(6)
+    if rest is not None:
+        for i, j in zip(*np.nonzero(rest)):
+            E = np.zeros((3, 3))
+            E[i, j] = 1.0
+            Bij = np.einsum("nab,bc,ncd->ad", st.W, E, N)
+            rho += rest[i, j] * np.linalg.norm(Ph @ Bij @ Lq.T, 2)
+            grow += rest[i, j] * np.linalg.norm((P @ Bij)[:6] @ Pmh, axis=1)
     worst, gmax = -np.inf, np.zeros(6)
-    V = _box_vertices(lo, hi)
-    for E in V:
-        A_E = A_K + np.einsum("nij,jk,nkl->il", st.W, E, N)
-        worst = max(worst, eig_max(Lq @ (A_E.T @ P @ A_E - P + Q_star) @ Lq.T))
-        G = (P @ A_E)[:6]                                     # rows E_iᵀ P A_E, i = p, v
-        gmax = np.maximum(gmax, np.linalg.norm(G @ Pmh, axis=1))
-    return LinearMargin(float(-worst), gmax, len(V))
+    for chunk in np.array_split(V, max(1, len(V) // 512)):
+        A_E = A_K[None] + np.einsum("nij,vjk,nkl->vil", st.W, chunk, N)
+        M = Lq @ (np.swapaxes(A_E, 1, 2) @ P @ A_E - P + Q_star) @ Lq.T
+        lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, -1]
+        if rho > 0:
+            lam = lam + 2 * rho * np.linalg.norm(Ph @ A_E @ Lq.T, 2, axis=(1, 2)) + rho * rho
+        worst = max(worst, float(lam.max()))
+        G = (P @ A_E)[:, :6]                                  # rows E_iᵀ P A_E, i = p, v
+        gmax = np.maximum(gmax, np.linalg.norm(G @ Pmh, axis=2).max(axis=0))
+    return worst, gmax + grow
+
+
+def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
+                  vehicle: Vehicle, bias_bound: float) -> LinearMargin:
+    """:class:`LinearMargin` over the biases ‖d‖ <= ``bias_bound``."""
+    lo, hi = jacobian_change_intervals(steady_state_box(vehicle, bias_bound), vehicle.g)
+    V1 = _box_vertices(lo, hi)
+    V2, rest = _enclosure_vertices(*jacobian_change_enclosure(bias_bound, vehicle))
+    w1, g1 = _vertex_maxima(st, K, P, Q_star, V1)
+    w2, g2 = _vertex_maxima(st, K, P, Q_star, V2, rest)
+    return LinearMargin(float(-min(w1, w2)), np.minimum(g1, g2), len(V1) + len(V2))
 
 
 def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
@@ -517,7 +650,7 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     Pinv = np.linalg.inv(P)
     delta_rate = float(np.min(rate_levels(spec, K, P)))
     delta_in = float(min(np.min(margins**2 / np.einsum("ij,jk,ik->i", K, Pinv, K)), delta_rate))
-    lin = linear_margin(st, K, P, Q_star, box_s, veh.g)
+    lin = linear_margin(st, K, P, Q_star, veh, spec.disturbance_bound)
     if not lin.mu > 0:
         raise CertificateError(
             f"{spec.name}: over the steady states of the biases ‖d‖ <= {spec.disturbance_bound:g} the linear part "

@@ -619,6 +619,44 @@ def step_array(x, u, psi, loop: InnerLoop, layout: Layout, disc: Discretisation,
     return np.stack(np.broadcast_arrays(*out), axis=-1)
 
 
+@dataclass(frozen=True, eq=False)
+class AffineStep:
+    """:func:`step_terms` in matrix form, for fast numpy steps (the estimator, the prediction
+    through the queue and the warm start call it every sample): the node outputs
+    y_n = Yx_n x + Ys_n s and x⁺ = Ax x + Bs s + Σ_n Wn_n a_ψ(y_n), the matrices read off
+    :func:`node_outputs` and :func:`step_from_accelerations` themselves (which are linear in
+    (x, s, a)), so both forms are one definition; they agree to round-off (tested)."""
+
+    Ax: np.ndarray      # (nx, nx)
+    Bs: np.ndarray      # (nx, 3)
+    Wn: np.ndarray      # (M, nx, 3)
+    Yx: np.ndarray      # (M, 3, nx)
+    Ys: np.ndarray      # (M, 3, 3)
+    g: float
+
+    @classmethod
+    def of(cls, loop: InnerLoop, layout: Layout, disc: Discretisation, g: float) -> "AffineStep":
+        nx, M = layout.nx, len(disc.t)
+        nb = nx + 3 + 3 * M
+        E = np.eye(nb)
+        x, s = list(E[:nx]), list(E[nx:nx + 3])
+        acc = [tuple(E[nx + 3 + 3 * n + q] for q in range(3)) for n in range(M)]
+        rows = lambda terms: np.stack([np.asarray(t, float) + np.zeros(nb) for t in terms])  # noqa: E731
+        L = rows(step_from_accelerations(x, s, acc, loop, layout, disc))
+        Y = np.stack([rows(y) for y in node_outputs(x, s, loop, layout, disc)])          # (M, 3, nb)
+        Wn = np.stack([L[:, nx + 3 + 3 * n: nx + 6 + 3 * n] for n in range(M)])
+        return cls(L[:, :nx], L[:, nx:nx + 3], Wn, Y[:, :, :nx], Y[:, :, nx:nx + 3], float(g))
+
+    def __call__(self, x, u, psi) -> np.ndarray:
+        """x⁺ (..., nx) from x (..., nx), u (..., 3) and ψ (...)."""
+        x, u = np.asarray(x, float), np.asarray(u, float)
+        y = np.einsum("mij,...j->...mi", self.Yx, x) + np.einsum("mij,...j->...mi", self.Ys, u)   # (..., M, 3)
+        psi = np.asarray(psi, float)[..., None]
+        ax, ay, az = acceleration(y[..., 0], y[..., 1], y[..., 2], psi, self.g)
+        a = np.stack(np.broadcast_arrays(ax, ay, az), axis=-1)                                 # (..., M, 3)
+        return x @ self.Ax.T + u @ self.Bs.T + np.einsum("mij,...mj->...i", self.Wn, a)
+
+
 def deviation_array(x, psi, loop: InnerLoop, layout: Layout, g: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`deviation_terms` vectorised: (e_x (..., nx), s_s (..., 3))."""
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -39,8 +39,8 @@ import numpy as np
 
 from ..certificates.flight import FlightDesign
 from ..model.costs import quadratic_form
-from ..model.inner_loop import (Discretisation, InnerLoop, Layout, deviation_array, deviation_terms, node_accelerations,
-                                step_array, step_from_accelerations, target_state)
+from ..model.inner_loop import (AffineStep, Discretisation, InnerLoop, Layout, deviation_array, deviation_terms,
+                                node_accelerations, step_from_accelerations, target_state)
 from ..model.vehicle import Vehicle
 from .prediction import PredictionModel
 
@@ -71,6 +71,7 @@ class InnerLoopModel(PredictionModel):
         if self.K.shape != (3, layout.nz):
             raise ValueError(f"K has shape {self.K.shape}; expected (3, {layout.nz})")
         self.disc = Discretisation.of(loop, vehicle.dt, layout)
+        self._step = AffineStep.of(loop, layout, self.disc, vehicle.g)
         self.nx = layout.nx
         self.state_names = layout.state_names
         self.measurement_sizes = (6, 8, 9) if layout.thrust else (6, 8)
@@ -115,7 +116,9 @@ class InnerLoopModel(PredictionModel):
 
     # ---------------------------------------------------------------- numpy
     def step(self, x, u, psi) -> np.ndarray:
-        return step_array(x, u, psi, self.loop, self.layout, self.disc, self.vehicle.g)
+        """x⁺ (numpy, vectorised): :func:`~thrust_nmpc.model.inner_loop.step_terms` in its matrix form
+        (:class:`~thrust_nmpc.model.inner_loop.AffineStep`)."""
+        return self._step(x, u, psi)
 
     def deviation(self, x, psi) -> np.ndarray:
         return deviation_array(x, psi, self.loop, self.layout, self.vehicle.g)[0]

@@ -170,17 +170,18 @@ class CasadiNLP:
     plans) and each constraint row carries a tag (kind, stage, index), kind one of ``initial``,
     ``dynamics``, ``state`` (21), ``path`` (the prediction model's stage-wise rows on (x(k), u(k)),
     :meth:`~..prediction.PredictionModel.pyomo_path_constraints`), ``terminal`` (7c), ``other``.
-    Rows ``state`` and ``path`` of stage k are stage k's own constraints in both layouts.  The layouts:
+    The layouts:
 
-    * ``"fatrop"``: rows [initial, dynamics(0) + state(1), ..., dynamics(N-1) + state(N),
-      terminal, other] — what fatrop's structure detection reads;
+    * ``"fatrop"``: rows [initial, dynamics(0) + path(0) + state(1), ..., dynamics(N-1) +
+      path(N-1) + state(N), terminal, other] — what fatrop's structure detection reads (it takes a
+      path row of stage k after the gap rows of stage k);
     * ``"ocp"``: HPIPM's OCP form.  x(0) is eliminated: the initial constraint x(0) = x_k (7c)
       gives x(0) as an expression of the parameters, substituted everywhere, so the variables
       are [u(0), x(1), u(1), ..., x(N)] (stage 0 has no state, ``stage_nx[0] = 0``) and the
       measurement reaches the QPs through the first gap's right-hand side.  Rows: each stage's gap
       rows x(k+1) − F(x(k), u(k)) followed by its constraints on (x(k), u(k)) alone — the state
-      constraints (21) of x(k), and for the last stage those of x(N) and the terminal constraint
-      (7c).  ``stage_rows[k]`` is the number of such rows of stage k (HPIPM's ``ng``).  Every
+      constraints (21) of x(k) and the model's path rows of stage k, and for the last stage those
+      of x(N) and the terminal constraint (7c).  ``stage_rows[k]`` is the number of such rows of stage k (HPIPM's ``ng``).  Every
       constraint must belong to a stage.  (Eliminating x(0) instead of keeping it with equality
       rows takes 25-40 % off an SQP step: fewer variables, no equality rows in the interior-point
       QPs.)
@@ -309,19 +310,21 @@ class CasadiNLP:
     def _staged_rows(model, layout):
         """Constraint rows of a staged model and their tags, in ``layout`` (class doc)."""
         N, nx = len(model.Iu), len(model.J)
-        state = {}
-        for comp in ("state", "path"):           # (21) on x(k), k >= 1; the model's path rows on (x(k), u(k))
+        rows_of = {"state": {}, "path": {}}      # (21) on x(k), k >= 1; the model's path rows on (x(k), u(k))
+        for comp, by_stage in rows_of.items():
             if hasattr(model, comp):
                 for (k, r), c in getattr(model, comp).items():
-                    state.setdefault(k, []).append((comp, r, c))
+                    by_stage.setdefault(k, []).append(((comp, k, r), c))
         initial = [(("initial", 0, j), model.initial[j]) for j in range(nx)]
         dyn = lambda i: [(("dynamics", i, j), model.dynamics[i, j]) for j in range(nx)]  # noqa: E731
-        st = lambda k: [((comp, k, r), c) for comp, r, c in state.get(k, [])]  # noqa: E731
+        st = lambda k: rows_of["state"].get(k, [])  # noqa: E731
+        path = lambda k: rows_of["path"].get(k, [])  # noqa: E731
         term = [(("terminal", N, 0), model.terminal)] if hasattr(model, "terminal") else []
-        if layout == "fatrop":
-            rows = initial + st(0) + [row for i in range(N) for row in dyn(i) + st(i + 1)] + term
+        if layout == "fatrop":                   # a path row of stage i after the gap rows of stage i
+            rows = initial + [row for i in range(N) for row in dyn(i) + path(i) + st(i + 1)] + term
         else:
-            rows = dyn(0) + initial + st(0) + [row for i in range(1, N) for row in dyn(i) + st(i)] + st(N) + term
+            rows = (dyn(0) + initial + path(0) + [row for i in range(1, N) for row in dyn(i) + st(i) + path(i)]
+                    + st(N) + term)
         known = {id(c) for _, c in rows}
         other = [c for c in model.component_data_objects(pyo.Constraint, active=True) if id(c) not in known]
         if other and layout == "ocp":
