@@ -110,7 +110,12 @@ def test_cli_identify_prints_and_writes_the_snippet(rotorpy_log, tmp_path, capsy
     out = capsys.readouterr().out
     assert "[inner_loop]" in out and "dead time" in out
     table = tomllib.loads(snippet.read_text())["inner_loop"]
-    assert set(table) == {"tau_roll", "gain_roll", "tau_pitch", "gain_pitch", "tau_thrust", "gain_thrust"}
+    from thrust_nmpc.model.inner_loop import InnerLoop
+    keys = {"tau_roll", "gain_roll", "tau_pitch", "gain_pitch", "tau_thrust", "gain_thrust"}
+    if "delay_attitude" in InnerLoop.__dataclass_fields__:     # a prediction model with dead times: the fits with L
+        keys |= {"delay_attitude", "delay_thrust"}
+        assert 0.02 < table["delay_attitude"] < 0.05 and 0.12 < table["tau_roll"] < 0.16
+    assert set(table) == keys
     assert table["tau_thrust"] == pytest.approx(0.072, rel=0.03)
     # the snippet pastes into a vehicle file in place of its [inner_loop] table
     from thrust_nmpc.io.designs import load_inner_loop, load_vehicle

@@ -731,8 +731,10 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
     (``<name>.toml``: the scenario as its ``base``, its design's vehicle replaced, the design's own
     ``[inner_loop]`` overrides replaced too when it has some).  With ``adapt_horizon`` the horizon
     follows the file's own rule for the identified model (:func:`_horizon`: u-NMPC its certified
-    N_min when longer, NMPC-t the shortest N whose first step from x0 solves).  Every file is
-    loaded back (certified).  Returns ``{"vehicle": path, "scenarios": [paths], "inner_loop":
+    N_min when longer, NMPC-t the shortest N whose first step from x0 solves).  Dead times are
+    written only when every design has a ``rate_weight`` (a dead time makes the previous set-point
+    a state of the prediction model, which the certificate weighs through the rate cost).  Every
+    file is loaded back (certified).  Returns ``{"vehicle": path, "scenarios": [paths], "inner_loop":
     values, "horizons": {...}, "notes": [...]}``."""
     from ..io.designs import load_vehicle
     from ..io.resources import locate
@@ -740,12 +742,23 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
     from ..io.toml_files import read_toml
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    paths = [Path(scenario_path(s)).resolve() for s in scenarios]
+    tables = [read_toml(p) for p in paths]
+    if accepted is None:
+        from ..model.inner_loop import InnerLoop
+        accepted = {f.name for f in fields(InnerLoop)}
+    pre = []
+    if "delay_attitude" in accepted and not all("rate_weight" in t.get("design", {}) for t in tables):
+        # a dead time makes the previous set-point a state of the model, which its certificate weighs
+        # through the design's rate cost: without one, the fits without dead time are written
+        accepted = accepted - {"delay_attitude", "delay_thrust"}
+        pre.append("the designs have no rate_weight, so their model cannot carry a dead time: the fits without "
+                   "dead time are written")
     values, notes = report.inner_loop(accepted, min_r2)
+    notes = [*pre, *notes]
     if not values:
         raise ParameterError("no axis of the log is fitted well enough to write (R² >= "
                              f"{min_r2:g}): nothing to fly with")
-    paths = [Path(scenario_path(s)).resolve() for s in scenarios]
-    tables = [read_toml(p) for p in paths]
     if vehicle is None:
         bases = {str(t.get("design", {}).get("vehicle")) for t in tables}
         if len(bases) != 1 or "None" in bases:
