@@ -553,7 +553,7 @@ class IdentificationReport:
         if att and any(r.order == 2 for r in att) and not order2:
             notes.append("the log supports a second-order attitude response, but "
                          + ("not on both axes" if "order" in accepted else
-                            "this version's prediction model is first order ([inner_loop] has no 'order')")
+                            "the prediction model is first order (its [inner_loop] has no 'order' key)")
                          + ": the first-order fit is written")
         used = {}
         for a, r in self.axes.items():
