@@ -361,3 +361,23 @@ def test_identify_then_fly_on_a_rotorpy_variant(tmp_path, vehicle):
     assert r.completed and sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
     p = np.linalg.norm(r.states[:, :3], axis=1)
     assert p[-1] < 0.7 * p[0]
+
+
+def test_second_order_log_writes_order_2_or_says_why(tmp_path):
+    """A ringing loop (ζ 0.5, ω 15.4 rad/s) logged at 10 Hz: order 2 is supported; --write gives the
+    designs a Q for the rate states when the model has them, and falls back to the first-order fit
+    with a note when the files' tuning cannot be certified with it."""
+    from thrust_nmpc.io import load_scenario
+    from thrust_nmpc.model.inner_loop import InnerLoop
+    dt, n = 0.1, 80
+    u = np.where((np.arange(n) // 10) % 2 == 1, 0.1, 0.0)
+    y = simulate_second_order(u, 0.0, 0.5, 15.4, 1.0, 0.0, dt)
+    report = identify_log(pd.DataFrame({"t": np.arange(n) * dt, "phi": u, "phi_true": y, "theta": u, "theta_true": y}))
+    assert all(r.order == 2 for r in report.axes.values())
+    files = write_identified(report, tmp_path, scenarios=["experiment-nmpc-t", "experiment-u-nmpc"])
+    loops = [load_scenario(f)[0].design.spec.loop for f in files["scenarios"]]
+    if "order" in InnerLoop.__dataclass_fields__ and files["inner_loop"].get("order") == 2:
+        assert all(lp.order == 2 and lp.omega_roll == pytest.approx(15.4, rel=1e-3) for lp in loops)
+    else:
+        assert all(lp.tau_roll == pytest.approx(report.axes["roll"].first.tau, abs=1e-4) for lp in loops)
+        assert any("second-order" in n for n in files["notes"])

@@ -681,6 +681,8 @@ def _toml_value(v) -> str:
         return "true" if v else "false"
     if isinstance(v, (int, float)):
         return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
@@ -722,9 +724,56 @@ def _horizon(path: Path, text, max_factor: int = 3) -> tuple[int | None, str]:
                          f"{max_factor * N}; the identified inner loop may be too slow for this design")
 
 
+def _rate_state_weights(Q, values: dict, report: "IdentificationReport") -> list[str]:
+    """The design's ``Q`` extended to a second-order model's roll/pitch rate states (the layout of
+    :class:`~thrust_nmpc.model.inner_loop.Layout`: p, v, φ, θ, [T], φ̇, θ̇), as TOML lines; [] when
+    the model stays first order or Q is a scalar.  Each rate weighs w_angle · t63² (t63 the
+    identified 63 % time): a rate of one angle per t63 costs as much as that angle — a default
+    the user may change in the written file."""
+    if values.get("order", 1) != 2 or Q is None or isinstance(Q, (int, float)):
+        return []
+    q = np.asarray(Q, float)
+    att = [r for a, r in report.axes.items() if a in ("roll", "pitch")]
+    t63 = float(np.mean([r.chosen(True).t63 for r in att])) if att else 0.1
+    n = q.shape[0]
+    if q.ndim == 1 and n in (8, 9):
+        w = [round(float(q[6]) * t63 ** 2, 6), round(float(q[7]) * t63 ** 2, 6)]
+        return [f"# the rate states of the second-order model weigh w_angle · t63² (t63 = {t63:.3f} s)",
+                f"Q = {_toml_value(q.tolist() + w)}"]
+    if q.ndim == 2 and q.shape in ((8, 8), (9, 9)):
+        full = np.zeros((n + 2, n + 2))
+        full[:n, :n] = q
+        full[n, n], full[n + 1, n + 1] = q[6, 6] * t63 ** 2, q[7, 7] * t63 ** 2
+        return [f"# the rate states of the second-order model weigh w_angle · t63² (t63 = {t63:.3f} s)",
+                f"Q = {[[round(float(v), 9) for v in row] for row in full]}"]
+    return []
+
+
 def write_identified(report: IdentificationReport, folder, scenarios=("experiment-nmpc-t", "experiment-u-nmpc"),
                      vehicle=None, source: str = "", accepted: set | None = None, min_r2: float = MIN_R2,
                      adapt_horizon: bool = True) -> dict:
+    """:func:`_write_identified`; when the designs cannot be certified with the second-order model
+    the log supports (a CertificateError: the files' tuning was made for a first-order loop), the
+    first-order fit is written instead, with a note that says why and what to re-tune."""
+    from ..errors import CertificateError
+    try:
+        return _write_identified(report, folder, scenarios, vehicle, source, accepted, min_r2, adapt_horizon)
+    except CertificateError as exc:
+        if accepted is None:
+            from ..model.inner_loop import InnerLoop
+            accepted = {f.name for f in fields(InnerLoop)}
+        if "order" not in accepted or report.inner_loop(accepted, min_r2)[0].get("order", 1) != 2:
+            raise ParameterError(f"the identified design cannot be certified as the file is tuned: {exc}") from None
+        first = _write_identified(report, folder, scenarios, vehicle, source, accepted - {"order"}, min_r2,
+                                  adapt_horizon, extra_notes=(
+                                      f"the designs cannot be certified with the second-order model the log supports "
+                                      f"({exc}): the first-order fit is written; re-tune the design to fly the "
+                                      "second-order model",))
+        return first
+
+
+def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, source, accepted, min_r2,
+                      adapt_horizon, extra_notes=()) -> dict:
     """Write the files to fly with the identified inner loop into ``folder``: ``vehicle.toml`` (the
     scenarios' vehicle file, or ``vehicle``, as its ``base``, with the identified ``[inner_loop]``:
     :meth:`IdentificationReport.inner_loop`) and one scenario file per ``scenarios`` entry
@@ -755,7 +804,9 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
         pre.append("the designs have no rate_weight, so their model cannot carry a dead time: the fits without "
                    "dead time are written")
     values, notes = report.inner_loop(accepted, min_r2)
-    notes = [*pre, *notes]
+    if extra_notes:                                   # the order was left out on purpose: say why once
+        notes = [n for n in notes if "prediction model is first order" not in n]
+    notes = [*extra_notes, *pre, *notes]
     if not values:
         raise ParameterError("no axis of the log is fitted well enough to write (R² >= "
                              f"{min_r2:g}): nothing to fly with")
@@ -786,6 +837,7 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
                  f"identified inner loop of {vpath.name}", f"base = {_toml_value(str(p))}",
                  f"name = {_toml_value(str(t.get('name', p.stem)) + ' (identified)')}"]
         design = [f"vehicle = {_toml_value(str(vpath.resolve()))}"]
+        design += _rate_state_weights(t.get("design", {}).get("Q"), values, report)
         own = [f"[design.{SNIPPET_TABLE}]", *[f"{k} = {_toml_value(v)}" for k, v in values.items()]] \
             if isinstance(t.get("design", {}).get("inner_loop"), dict) else []
         out = folder / f"{p.stem}.toml"
