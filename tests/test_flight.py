@@ -306,3 +306,141 @@ def test_every_solve_path_handles_the_inner_loop_model(designs, mode, solver):
     r = _run(sc.with_settings(mode=mode, solver=solver), steps)
     assert r.completed and (r.log["status"].iloc[:-1] == "optimal").all()
     np.testing.assert_allclose(r.states, ref.states, atol=1e-6)
+
+
+# ---------------------------------------------------------------- set-point rates (the previous set-point as a state)
+def _rate_design(scheme="u-nmpc", N=8, limit=(3.0, 0.06, 0.06), **loop):
+    from thrust_nmpc.model.vehicle import Vehicle
+    il = InnerLoop(delay_attitude=0.02, **loop)
+    Q = [2, 2, 2, 0.3, 0.3, 0.3, 0.5, 0.5, 0.01] + ([0.005, 0.005] if il.order == 2 else [])
+    spec = FlightSpec(scheme, Vehicle(), il, Q, 0.02, N, kappa=3.0, rate_weight=[0.05, 4.0, 4.0], rate_limit=list(limit),
+                      name="rates")
+    return certify_flight(spec)
+
+
+def test_rate_cost_is_in_the_objective_and_the_limits_are_stage_constraints():
+    """The Pyomo objective is Σ ℓ(e, σ) with the rate term ‖u(i) − s_prev(i)‖²_{R_Δ} (the spec's
+    stage cost); the rate limits are the rows m.path[i, l], one per stage and limited channel."""
+    import pyomo.environ as pyo
+    from thrust_nmpc.nmpc.problem import NMPCProblem
+    from thrust_nmpc.nmpc.pyomo_model import build_model, warm_start
+    d = _rate_design()
+    pr = NMPCProblem(d)
+    model, lay = pr.model, d.spec.layout
+    assert lay.setpoint and model.state_names[lay.i_setpoint] == ("T_prev", "phi_prev", "theta_prev")
+    rng = np.random.default_rng(3)
+    x0 = model.x_e.copy()
+    x0[:6] = [0.05, 0.15, -0.1, 0.1, -0.2, 0.05]
+    x0[lay.i_setpoint] = [10.2, 0.04, -0.03]
+    x0[lay.i_disturbance] = [0.1, -0.05, 0.2]
+    U = model.vehicle.saturate(model.u_e + rng.normal(0, [0.5, 0.05, 0.05], (pr.N, 3)))
+    X = model.rollout_inputs(x0, U, 0.4)
+    m = build_model(pr, x0, 0.4)
+    warm_start(m, X, U)
+    E = model.deviation(X, 0.4)[:-1, :lay.nz]
+    sig = model.input_deviation(X[:-1], U, 0.4)
+    assert pyo.value(m.cost) == pytest.approx(float(d.spec.stage_cost(E, sig).sum()), rel=1e-12)
+    np.testing.assert_allclose(d.spec.stage_cost(E, sig) - model.rate_cost(X[:-1], U),
+                               np.einsum("ni,ij,nj->n", E, d.spec.Q[:lay.nz, :lay.nz], E)
+                               + np.einsum("ni,ij,nj->n", sig, d.spec.R, sig), rtol=1e-12)
+    assert sorted(m.path.keys()) == [(i, l) for i in range(pr.N) for l in range(3)]
+    rates = U - np.vstack([x0[lay.i_setpoint], U[:-1]])
+    for (i, l), c in m.path.items():
+        assert pyo.value(c.body) == pytest.approx(rates[i, l]) and pyo.value(c.upper) == d.spec.rate_limit[l]
+
+
+RATE_PATHS = [("rebuild", "cyipopt", 3), ("persistent", "casadi_ipopt", 6), ("persistent", "casadi_fatrop", 6),
+              ("persistent", "casadi_sqp", 6), ("persistent", "casadi_sqp_rti", 6)]
+
+
+@pytest.mark.parametrize("mode,solver,steps", RATE_PATHS)
+def test_rate_cost_and_limits_on_every_solve_path(designs, mode, solver, steps):
+    """A design with a rate cost, rate limits and a dead time gives the same closed loop on every
+    solve path as on persistent PyNumero/cyipopt (RTI: one iteration a step, to its own
+    tolerance); every output is within the rate limits of the one before (the controller's own
+    pending output: s_prev of stage 0)."""
+    sc = designs["experiment-u-nmpc"].replace(design=_rate_design())
+    ref = _run(sc.with_settings(mode="persistent", solver="cyipopt"), steps)
+    r = _run(sc.with_settings(mode=mode, solver=solver), steps)
+    assert r.completed and ref.completed
+    np.testing.assert_allclose(r.states, ref.states, atol=5e-4 if solver.endswith("rti") else 1e-6)
+    u = r.log[["T_computed", "phi_computed", "theta_computed"]].dropna().to_numpy()
+    prev = np.vstack([sc.design.spec.vehicle.u_e, u[:-1]])
+    assert np.all(np.abs(u - prev) <= sc.design.spec.rate_limit + 1e-7)
+
+
+def test_rate_certificate_and_audit():
+    """The certificate of a rate design: the rate limits bound δ by support functions, the audit's
+    rate check passes at δ and fails well above it (the check can see a violation), the linear
+    margin of the enclosure of the ball of biases is at least the box's."""
+    from thrust_nmpc.certificates import flight as F
+    d = _rate_design(limit=(3.0, 0.01, 0.01))
+    assert d.binding == "rate limits" and d.delta == pytest.approx(d.delta_rate)
+    rep = audit_flight_design(d, n_states=400, n_psi=3, n_bias=3)
+    assert rep.passed, rep.to_dict()
+    assert {c.name for c in rep.checks} >= {"rate_admissible", "decrease", "remainder_bound"}
+    big = d.__class__(**{**d.__dict__, "delta": 30 * d.delta})
+    worst = {c.name: c.worst_margin for c in audit_flight_design(big, n_states=400, n_psi=3, n_bias=3).checks}
+    assert worst["rate_admissible"] < 0
+    lo, hi = F.jacobian_change_intervals(d.steady_box, 9.81)
+    w_box = F._vertex_maxima(d.structure, d.K, d.P_state, d.Q_star, F._box_vertices(lo, hi))[0]
+    assert d.linear.mu >= -w_box - 1e-12
+
+
+def test_jacobian_enclosure_contains_the_biased_jacobians():
+    """Every biased change J(y_s(d)) − J(y_e), ‖d‖ <= d̄, is L(−d) + r' with −d inside the ball's
+    polytope and |r'| <= R: the enclosure the linear margin maximises over (sampled, with the
+    closed forms of J by finite differences)."""
+    from scipy.spatial import Delaunay
+    from thrust_nmpc.certificates import flight as F
+    from thrust_nmpc.model.inner_loop import steady_state_terms
+    from thrust_nmpc.model.vehicle import Vehicle
+    veh = Vehicle()
+    lin, R = F.jacobian_change_enclosure(0.35, veh)
+    V = F._ball_polytope()
+    hull = Delaunay(V)
+    D, half, r = F._jacobian_taylor(F.steady_state_box(veh, 0.35), veh.g)
+    G = np.array([[0.0, 0.0, 1.0], [0.0, -1 / veh.g, 0.0], [1 / veh.g, 0.0, 0.0]])
+    L = np.einsum("ija,ab->ijb", D, G)
+    np.testing.assert_allclose(lin, np.einsum("ijb,vb->vij", L, 0.35 * V))
+    rng = np.random.default_rng(1)
+    h = 1e-6
+    Je = np.array([[0, 0, veh.g], [0, -veh.g, 0], [1, 0, 0]])
+    for _ in range(300):
+        d = rng.normal(size=3)
+        d *= 0.35 * rng.random() ** (1 / 3) / np.linalg.norm(d)
+        y = np.array(steady_state_terms(d, 0.0, veh.g, InnerLoop())[0])
+        J = np.stack([(np.array(acceleration(*(y + h * e), 0.0, veh.g))
+                       - np.array(acceleration(*(y - h * e), 0.0, veh.g))) / (2 * h) for e in np.eye(3)], 1)
+        assert hull.find_simplex(-d / 0.35) >= 0
+        assert np.all(np.abs(J - Je - L @ (-d)) <= R + 1e-7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(u=st.lists(st.floats(-1, 1), min_size=14, max_size=14), r=st.floats(1e-3, 1.0), psi=st.floats(-np.pi, np.pi),
+       b=st.lists(st.floats(-1, 1), min_size=3, max_size=3))
+def test_for_all_e_in_Xf_the_rate_design_decreases(u, r, psi, b):
+    """For all e in X_f (a direction and a radius drawn by hypothesis), every yaw and every bias
+    of the ball: the local set-points are in U and within the rate limits, and
+    F(e⁺) − F(e) + ℓ(e, Ke) <= excess · ℓ <= 0 on the model's own step."""
+    from thrust_nmpc.certificates.flight_audit import flight_audit_margins
+    d = _rate_design_cached()
+    nz = d.spec.layout.nz
+    v = np.asarray(u[:nz], float)
+    if np.linalg.norm(v) < 1e-6:
+        return
+    e = v / np.sqrt(v @ d.P_state @ v) * np.sqrt(d.delta) * r
+    bias = np.asarray(b) * d.spec.disturbance_bound / max(1.0, np.linalg.norm(b))
+    m = flight_audit_margins(d, e[None], np.array([psi]), bias[None])
+    for name in ("input_admissible", "rate_admissible", "decrease", "remainder_bound"):
+        assert m[name][0] >= -1e-9, (name, m[name][0])
+
+
+_CACHE = {}
+
+
+def _rate_design_cached():
+    if "d" not in _CACHE:
+        _CACHE["d"] = _rate_design(limit=(3.0, 0.04, 0.04), order=2, omega_roll=12.0, omega_pitch=12.0,
+                                   zeta_roll=0.7, zeta_pitch=0.7)
+    return _CACHE["d"]
