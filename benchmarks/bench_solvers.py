@@ -15,7 +15,7 @@ the closed loop equals the rebuild one.  Then a profile of where each path spend
 issue's targets evaluated on this run.  The machine's load average is printed before and after
 (the runs are interleaved because the machine may be shared).  Writes Markdown with ``--out``.
 
-    .venv/bin/python benchmarks/bench_solvers.py --out results/benchmark.md
+    .venv/bin/python benchmarks/bench_solvers.py --out out/benchmark.md
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Software in the loop: the flight files flown by ``thrust-nmpc fly --sim rotorpy`` on the wall clock,
 against the lock-step rotorpy runs of the same files; writes the report ``results/hardware-sil.md``.
 
-    .venv/bin/python benchmarks/hardware_sil.py --out results/hardware-sil.md          # the whole report
+    .venv/bin/python benchmarks/hardware_sil.py --out out/hardware-sil.md          # the whole report
     .venv/bin/python benchmarks/hardware_sil.py --quick --out out/sil.md               # one solver, no competitor
 
 Two parts, for ``experiment-u-nmpc`` and ``experiment-nmpc-t``:

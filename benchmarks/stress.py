@@ -11,7 +11,7 @@ rollout, restarts from perturbed starts — what ``Controller.make_step`` does a
 Every state is handled in a catch-all that counts unhandled errors (there must be none).  Writes
 the counts, the statuses, the worst and median solve times to Markdown (``--out``):
 
-    .venv/bin/python benchmarks/stress.py --states 1000 --out results/stress.md
+    .venv/bin/python benchmarks/stress.py --states 1000 --out out/stress.md
 
 Timings are wall times of one process; on a shared machine they are contended (the report gives
 the load average).  ``tests/test_stress.py`` runs 50 states through :func:`stress`.

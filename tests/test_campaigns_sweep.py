@@ -19,10 +19,10 @@ def test_sweep_points_as_tasks(client, tmp_path):
     from thrust_nmpc.io.scenario_files import load_scenario
     from thrust_nmpc.simulation.robustness import sweep_point, sweep_points
     sc4 = load_scenario("4")[0]
-    camp = sweep_campaign([sc4], steps=40, grid={"attitude_tau": [0.0, 0.05]})
-    assert camp.keys == ["Scenario 4/attitude_tau/0.0", "Scenario 4/attitude_tau/0.05"]
+    camp = sweep_campaign([sc4], steps=40, grid={"tau_roll_pitch": [0.0, 0.05]})
+    assert camp.keys == ["Scenario 4/tau_roll_pitch/0.0", "Scenario 4/tau_roll_pitch/0.05"]
     sw = run_campaign(camp, tmp_path / "sweep", client=client)
-    axis, v, ps, comp = sweep_points({"attitude_tau": [0.05]})[0]
+    axis, v, ps, comp = sweep_points({"tau_roll_pitch": [0.05]})[0]
     assert sw.complete and sw.table["amplitude_m"].iloc[1] == pytest.approx(
         sweep_point(sc4, axis, v, ps, comp, 40)["amplitude_m"])
 

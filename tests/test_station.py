@@ -150,6 +150,10 @@ def test_one_flight_on_the_wall_clock_with_a_solve_overrun(flight_setup):
                      max_consecutive_misses=10)
     if "the simulated vehicle fell" in res.outcome:          # the machine cannot simulate in real time now
         pytest.skip(f"this machine is too busy for a wall-clock flight: {res.outcome}")
+    if "deadline misses in a row" in res.outcome and res.stats.get("compute_p50_ms", 0.0) > 0.5 * res.stats["period_ms"]:
+        # the supervisor did its job (it landed), but the solves themselves, not the overrun of step 3, missed
+        pytest.skip(f"this machine is too busy to solve in real time: {res.outcome}, median solve "
+                    f"{res.stats['compute_p50_ms']:.0f} ms of a {res.stats['period_ms']:.0f} ms period")
     assert res.exit_code == 0 and _landed(res), res.outcome
     row = res.log.set_index("k").loc[3]
     assert row["action"] == "shift (deadline missed)" and bool(row["deadline_miss"])

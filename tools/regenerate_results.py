@@ -18,8 +18,8 @@ times compare with Table V's; docs/reproduction.md), ``experiment`` (Section VII
 the flight controllers, Figures 7-9, the robustness sweep), ``compensated`` (the same with the
 paper's controllers too, predicting through the delay), ``flight-experiment`` (the flight and the
 paper's controllers side by side), ``rotorpy-experiment`` (Figures 7-9 on rotorpy's Crazyflie).
-``--with-heavy`` adds the benchmark scripts whose outputs are committed: ``flight-matrix`` and
-``flight-rotorpy`` (benchmarks/flight_matrix.py), ``rotorpy`` (tools/rotorpy_results.py),
+``--with-heavy`` adds the benchmark scripts whose outputs are committed: ``flight-robustness``
+(benchmarks/flight_matrix.py), ``rotorpy`` (tools/rotorpy_results.py),
 ``stress`` (benchmarks/stress.py) and ``regions`` (benchmarks/regions.sh: several hours).  The
 timing benchmarks (``results/benchmark.md``, ``results/ipopt_linear_solver.txt``) are measured on a
 quiet machine with their own scripts (README, "Which solve path when") and are not rerun here.
@@ -45,7 +45,7 @@ PY = sys.executable
 CLI = [PY, "-m", "thrust_nmpc.cli"]
 #: what a command's output folder holds that is not a result
 NOT_RESULTS = {"thrust_nmpc-manifest.json"}
-NOT_RESULT_DIRS = {"robustness-campaign", "parts"}
+NOT_RESULT_DIRS = {"robustness-campaign", "parts", "flight-matrix-store"}
 
 
 @dataclass(frozen=True)
@@ -75,11 +75,10 @@ PARTS = [
     Part("rotorpy-experiment", "experiment-rotorpy",
          CLI + ["run", "experiment", "--plant", "rotorpy", "--out", "{out}", "--quiet"], quick=["--steps", "3"],
          what="Figures 7-9 on rotorpy's Crazyflie"),
-    Part("flight-matrix", "flight", [PY, "benchmarks/flight_matrix.py", "--out", "{out}"], quick=["--quick"],
-         heavy=True, what="the flight controllers over inner-loop lags and mismatch"),
-    Part("flight-rotorpy", "flight-rotorpy", [PY, "benchmarks/flight_matrix.py", "--plant", "rotorpy", "--jobs", "2",
-                                              "--out", "{out}"], quick=["--quick"], heavy=True,
-         what="the same on rotorpy"),
+    Part("flight-robustness", "", [PY, "benchmarks/flight_matrix.py", "--family", "all", "--identify", "all",
+                                   "--workers", "2", "--out", "{out}", "--store", "{out}/flight-matrix-store"],
+         quick=["--quick"], heavy=True,
+         what="the robustness matrix: own plant, rotorpy and firmware-style families, identify-then-fly"),
     Part("rotorpy", "", [PY, "tools/rotorpy_results.py", "--out", "{out}"], quick=["--only", "inner"], heavy=True,
          what="rotorpy's inner loop and the paper's controllers on it"),
     Part("stress", "", [PY, "benchmarks/stress.py", "--states", "1000", "--out", "{out}/stress.md"],

@@ -1,20 +1,26 @@
-"""Stability ingredients of the inner-loop-aware designs (issue 10): the quasi-infinite-horizon
-construction of Chen & Allgöwer (Automatica 34 (1998) 1205-1217), in its discrete-time form, for
-the model of :mod:`thrust_nmpc.model.inner_loop`, and a relaxed-dynamic-programming horizon
-certificate for u-NMPC around the same local controller.  numpy/scipy only.
+"""Stability ingredients of the inner-loop-aware designs: the quasi-infinite-horizon construction
+of Chen & Allgöwer (Automatica 34 (1998) 1205-1217), in its discrete-time form, for the model of
+:mod:`thrust_nmpc.model.inner_loop` (first- or second-order attitude responses, dead times, the
+previous set-point as a state), and a relaxed-dynamic-programming horizon certificate for u-NMPC
+around the same local controller.  numpy/scipy only.
 
 The paper's terminal ingredients rest on the exact feedback linearisation (22), which needs the
-attitude to follow its set-point instantly.  With the inner-loop lags it does not exist; instead
-(``docs/flight-certificates.md`` has the argument in full):
+attitude to follow its set-point instantly.  With the inner loop's dynamics it does not exist;
+instead (``docs/flight-certificates.md`` has the argument in full):
 
+0. **Stage cost** on the deviation e (from the target) and σ = s − s_s:
+   ℓ(e, σ) = eᵀQe + σᵀRσ + (σ − S e)ᵀ R_Δ (σ − S e), S e = s_prev − s_s, so that the last term is
+   the set-point rate cost ‖s − s_prev‖²_{R_Δ} (do-mpc's ``rterm``; zero without it).  A quadratic
+   form of (e, σ) with a cross term: ℓ(e, Ke) = eᵀQ*e with Q* = [I; K]ᵀ W_ℓ [I; K]
+   (:meth:`FlightSpec.cost_matrix`).
 1. **Local controller**: the LQR gain K of the linearisation (A, B) at hover (yaw frame, d = 0;
-   :func:`~thrust_nmpc.model.inner_loop.linear_structure`) for the stage cost (Q, R):
+   :func:`~thrust_nmpc.model.inner_loop.linear_structure`) for ℓ (with its cross term):
    s = s_s + K e, e the deviation from the target (:func:`~thrust_nmpc.model.inner_loop.deviation_terms`).
 2. **Terminal cost** F(e) = eᵀPe with P = κ P_lqr, κ > 1: P solves the Lyapunov equation
-   A_Kᵀ P A_K − P = −κ Q*,  A_K = A + BK,  Q* = Q + KᵀRK  (P_lqr solves it with κ = 1).
+   A_Kᵀ P A_K − P = −κ Q*,  A_K = A + BK  (P_lqr solves it with κ = 1).
 3. **Terminal set** X_f = {eᵀPe <= δ} with δ the largest level such that
    (i) the local input lies in U (4) on X_f — exact, by support functions, for every steady state
-       of a bias ‖d‖ <= ``disturbance_bound``;
+       of a bias ‖d‖ <= ``disturbance_bound`` — and, with rate limits r, |(K − S)e| <= r (exact);
    (ii) the decrease F(e⁺) − F(e) + ℓ(e, Ke) <= 0 holds on X_f, proved by splitting e⁺ into the
        linearisation at the biased steady state and the second-order remainder φ₂: the linear part
        is bounded over a box containing every biased Jacobian by a vertex enumeration (the bound
@@ -24,16 +30,18 @@ attitude to follow its set-point instantly.  With the inner-loop lags it does no
        F(e⁺) − F(e) + ℓ <= ℓ · (−μ + √δ γ·g + λ_ℓ δ Γ₂) <= 0.
        This is Assumption 1 / (13): X_f is invariant and NMPC-t is stable (Theorem 1's argument,
        for every ψ: the dynamics in the yaw frame do not depend on ψ).
-4. **u-NMPC**: on X_f the local controller gives V_k(e) <= γ_k ℓ*(e) with
-   γ_1 = 1,  γ_k = λmax(Q^-½ P Q^-½) · min(1, λ_ℓ (1 − ρ^k)/(1 − ρ)),  λ_ℓ = λmax(P^-½ Q* P^-½),
+4. **u-NMPC**: with ℓ*(e) = min_σ ℓ(e, σ) >= eᵀQ_ℓe (Q_ℓ = Q + Sᵀ(R⁻¹ + R_Δ⁻¹)⁻¹S, the
+   unconstrained minimum over σ; = Q without the previous set-point), on X_f the local controller
+   gives V_k(e) <= γ_k ℓ*(e) with
+   γ_1 = 1,  γ_k = λmax(Q_ℓ^-½ P Q_ℓ^-½) · min(1, λ_ℓ (1 − ρ^k)/(1 − ρ)),  λ_ℓ = λmax(P^-½ Q* P^-½),
    ρ = 1 − q (the decrease in 3 gives F(e_{i+1}) <= ρ F(e_i) and Σ_{i<k} ℓ_i <= F(e)); Grüne's LP
    (:func:`~.horizon.alpha_lp`) turns them into the smallest certified horizon, on the sublevel
-   set {V_N <= δ / λmax(Q^-½ P Q^-½)} (the chain of :mod:`.horizon`).
+   set {V_N <= δ / λmax(Q_ℓ^-½ P Q_ℓ^-½)} (the chain of :mod:`.horizon`).
 
 What is proved and what is sampled: the bounds of 3 and the support functions are proofs about
 the prediction model (up to floating point); :func:`thrust_nmpc.certificates.flight_audit.audit_flight_design`
-checks (i), the decrease, the contraction and the remainder bound itself at sampled states, yaws
-and biases with the model's own numpy step.
+checks (i), the rate limits, the decrease, the contraction and the remainder bound itself at
+sampled states, yaws and biases with the model's own numpy step.
 """
 
 from __future__ import annotations
@@ -44,8 +52,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from .. import checks
 from ..errors import CertificateError, ParameterError
 from ..linalg import eig_max, eig_min, matrix, require_definite
+from ..model.costs import quadratic_form
 from ..model.inner_loop import InnerLoop, Layout, LinearStructure, linear_structure
 from ..model.vehicle import Vehicle
 from .design import SCHEMES
@@ -148,10 +158,16 @@ class FlightSpec(_FlightSpecKind):
         g, Δt and the input set U (4) of the set-points.
     loop : InnerLoop
         The inner loop's lags and gains (:mod:`thrust_nmpc.model.inner_loop`).
-    Q_state : array (nz, nz)
-        Stage weight of the steered states (p, v, φ, θ, [T]) (8); positive definite.
+    Q_state : array (n, n)
+        Stage weight of the vehicle's states (p, v, φ, θ, [T], [φ̇, θ̇]) (8); positive definite.
     R : array (3, 3)
         Stage weight of the set-points' deviation from their target (8); positive definite (LQR).
+    rate_weight : array (3, 3)
+        R_Δ: weight of the set-point rate ‖s − s_prev‖² (do-mpc's ``rterm``); positive
+        semi-definite, 0 = none; positive definite whenever the model carries the previous
+        set-point (a rate cost, rate limits or a dead time of the inner loop).
+    rate_limit : array (3,) or None
+        |s − s_prev| <= rate_limit per sample (T [m/s²], φ, θ [rad]; inf: none in a channel).
     N : int
         Prediction horizon.
     kappa : float
@@ -174,6 +190,8 @@ class FlightSpec(_FlightSpecKind):
     offset_free: bool = True
     disturbance_bound: float = 0.5
     name: str = "flight design"
+    rate_weight: np.ndarray | float = 0.0
+    rate_limit: np.ndarray | None = None
 
     def __post_init__(self):
         if self.scheme not in SCHEMES:
@@ -182,9 +200,25 @@ class FlightSpec(_FlightSpecKind):
             raise ParameterError(f"vehicle={self.vehicle!r} must be a Vehicle")
         if not isinstance(self.loop, InnerLoop):
             raise ParameterError(f"loop={self.loop!r} must be an InnerLoop")
-        nz = self.layout.nz
-        object.__setattr__(self, "Q_state", require_definite("Q", matrix("Q", self.Q_state, nz)))
+        object.__setattr__(self, "rate_weight", require_definite("rate_weight", matrix("rate_weight", self.rate_weight, 3),
+                                                                 semi=True))
+        if self.rate_limit is not None:
+            lim = checks.vector("rate_limit", self.rate_limit, finite=False)
+            lim = np.full(3, float(lim)) if lim.ndim == 0 else lim
+            if lim.shape != (3,) or np.any(np.isnan(lim)) or np.any(lim <= 0):
+                raise ParameterError(f"rate_limit={lim.tolist()} must be a number or 3 numbers > 0 per sample "
+                                     f"(T [m/s²], roll, pitch [rad]; inf: no limit)")
+            object.__setattr__(self, "rate_limit", None if np.all(np.isinf(lim)) else lim)
+        n = self.layout.n_physical
+        object.__setattr__(self, "Q_state", require_definite("Q", matrix("Q", self.Q_state, n)))
         object.__setattr__(self, "R", require_definite("R", matrix("R", self.R, 3)))
+        if self.layout.setpoint and eig_min(self.rate_weight) <= 1e-12 * max(1.0, float(np.abs(self.rate_weight).max())):
+            why = "; ".join(w for w, on in (("a dead time of the inner loop", self.loop.delayed),
+                                             ("rate limits", self.rate_limit is not None),
+                                             ("a rate cost", True)) if on)
+            raise ParameterError(f"rate_weight={self.rate_weight.diagonal().tolist()} (diagonal) must be positive definite: "
+                                 f"the model carries the previous set-point ({why}) and the certificates "
+                                 f"weigh it through the rate cost")
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ParameterError(f"N={self.N!r} must be an integer >= 1")
         object.__setattr__(self, "N", int(self.N))
@@ -202,17 +236,58 @@ class FlightSpec(_FlightSpecKind):
         object.__setattr__(self, "disturbance_bound", float(b) if self.offset_free else 0.0)
 
     @property
+    def rates(self) -> bool:
+        """A set-point rate cost or rate limit is part of the design."""
+        return bool(np.any(np.asarray(self.rate_weight) != 0)) or self.rate_limit is not None
+
+    @property
     def layout(self) -> Layout:
-        return Layout(thrust=self.loop.thrust_state, disturbance=self.offset_free)
+        return Layout.of(self.loop, disturbance=self.offset_free, setpoint=self.rates)
 
     @property
     def Q(self) -> np.ndarray:
-        """Stage weight of the prediction model's whole state (the bias block is 0: its deviation
-        from the target is identically 0)."""
-        nx, nz = self.layout.nx, self.layout.nz
+        """Stage weight of the prediction model's whole state (the previous set-point and the bias
+        blocks are 0: the first is weighed by the rate cost, the second has deviation 0)."""
+        nx, n = self.layout.nx, self.layout.n_physical
         Q = np.zeros((nx, nx))
-        Q[:nz, :nz] = self.Q_state
+        Q[:n, :n] = self.Q_state
         return Q
+
+    @property
+    def selector(self) -> np.ndarray:
+        """S (3, nz): S e = s_prev − s_s, the previous set-point's deviation (zeros without it)."""
+        lay = self.layout
+        S = np.zeros((3, lay.nz))
+        if lay.setpoint:
+            S[:, lay.i_setpoint] = np.eye(3)
+        return S
+
+    def cost_matrix(self) -> np.ndarray:
+        """W_ℓ (nz + 3, nz + 3): ℓ(e, σ) = [e; σ]ᵀ W_ℓ [e; σ] on the steered deviation e and
+        σ = s − s_s (module doc, point 0)."""
+        lay, Rd = self.layout, self.rate_weight
+        nz = lay.nz
+        S = self.selector
+        W = np.zeros((nz + 3, nz + 3))
+        W[:lay.n_physical, :lay.n_physical] = self.Q_state
+        W[:nz, :nz] += S.T @ Rd @ S
+        W[nz:, nz:] = self.R + Rd
+        W[:nz, nz:] = -S.T @ Rd
+        W[nz:, :nz] = -Rd @ S
+        return W
+
+    def stage_cost(self, e, sigma) -> np.ndarray:
+        """ℓ(e, σ) (numpy, vectorised over leading axes): e (..., nz), σ (..., 3)."""
+        e, sigma = np.asarray(e, float), np.asarray(sigma, float)
+        return quadratic_form(np.concatenate([e, sigma], axis=-1), self.cost_matrix())
+
+    def least_cost_matrix(self) -> np.ndarray:
+        """Q_ℓ (nz, nz): min over σ of ℓ(e, σ) = eᵀQ_ℓe (unconstrained; a lower bound of ℓ*)."""
+        W = self.cost_matrix()
+        nz = self.layout.nz
+        Qz, N, Rt = W[:nz, :nz], W[:nz, nz:], W[nz:, nz:]
+        Ql = Qz - N @ np.linalg.solve(Rt, N.T)
+        return 0.5 * (Ql + Ql.T)
 
     def replace(self, **changes) -> "FlightSpec":
         from dataclasses import replace
@@ -245,8 +320,9 @@ class FlightDesign(_FlightDesignKind):
     q : float          λmin(P^-½ Q* P^-½) (ρ = 1 − q).
     linear : LinearMargin  the linear part of the decrease over the biased steady states (μ = κ − 1 at d = 0).
     delta : float      the level of X_f: min(delta_input, delta_remainder).
-    delta_input, delta_remainder : float   the largest levels for (i) and for (ii).
-    binding : str      which of them binds ("inputs" or "remainder").
+    delta_input, delta_remainder : float   the largest levels for (i) (inputs in U and rate limits) and for (ii).
+    delta_rate : float the largest level for the rate limits alone (inf without them).
+    binding : str      which of them binds ("inputs", "rate limits" or "remainder").
     remainder : RemainderBound  the bound at δ.
     excess : float     the proved bound of (F(e⁺) − F(e) + ℓ)/ℓ on X_f (<= 0: Assumption 1 holds).
     steady_box : (T_s min, T_s max, |φ_s| max, |θ_s| max) over ‖d‖ <= disturbance_bound.
@@ -279,6 +355,7 @@ class FlightDesign(_FlightDesignKind):
     alpha: float
     sublevel: float
     P_source: str = field(default="κ P_lqr (DARE)")
+    delta_rate: float = float("inf")
 
     @property
     def P_state(self) -> np.ndarray:
@@ -317,6 +394,8 @@ class FlightDesign(_FlightDesignKind):
         s = self.spec
         return {"name": s.name, "scheme": s.scheme, "model": "inner-loop", "N": s.N,
                 "inner_loop": s.loop.to_dict(), "offset_free": s.offset_free,
+                "rate_weight": s.rate_weight.tolist(),
+                "rate_limit": None if s.rate_limit is None else s.rate_limit.tolist(), "delta_rate": self.delta_rate,
                 "disturbance_bound": s.disturbance_bound, "kappa": s.kappa,
                 "K": self.K.tolist(), "P": self.P_state.tolist(), "P_source": self.P_source,
                 "delta": self.delta, "delta_input": self.delta_input, "delta_remainder": self.delta_remainder,
@@ -379,34 +458,167 @@ def _box_vertices(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return out.reshape(-1, *lo.shape)
 
 
+#: the entries of J = ∂a_0/∂(T, φ, θ) of (3) at ψ = 0 (rows a_x, a_y, a_z; columns T, φ, θ) as
+#: coeff · T^a · F(φ) · G(θ), F, G ∈ {"s": sin, "c": cos, "1": 1} (:func:`jacobian_change_enclosure`)
+JACOBIAN_ENTRIES = (((1, 0, "c", "s"), (-1, 1, "s", "s"), (1, 1, "c", "c")),
+                    ((-1, 0, "s", "1"), (-1, 1, "c", "1"), (0, 0, "1", "1")),
+                    ((1, 0, "c", "c"), (-1, 1, "s", "c"), (-1, 1, "c", "s")))
+
+
+def _factor(kind: str, order: int, x: float) -> float:
+    """The value at x of the order-th derivative of sin, cos or 1 (signs exact)."""
+    if kind == "1":
+        return 1.0 if order == 0 else 0.0
+    phase = order + (1 if kind == "c" else 0)           # sin^{(k)}(x) = sin(x + kπ/2), cos(x) = sin(x + π/2)
+    return math.sin(x + phase * math.pi / 2)
+
+
+def _factor_bound(kind: str, order: int, b: float) -> float:
+    """max over |x| <= b (<= π/2) of |order-th derivative of sin, cos or 1|."""
+    if kind == "1":
+        return 1.0 if order == 0 else 0.0
+    sine_like = (order % 2 == 0) == (kind == "s")       # ±sin or ±cos
+    return math.sin(min(b, math.pi / 2)) if sine_like else 1.0
+
+
+def _jacobian_taylor(box: tuple[float, float, float, float], g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(D, half, r): J(y_s) − J(y_e) = D·Δy + r for y_s in ``box``, Δy = y_s − y_e with
+    |Δy| <= ``half`` = (h_T, φ̄, θ̄), D (3, 3, 3) the exact first derivatives of J at y_e
+    (``D[i, j, a]`` = ∂J_ij/∂y_a) and |r_ij| <= ½ |Δy|ᵀ H̄_ij |Δy| <= ``r[i, j]``, H̄ the bounds of
+    the second derivatives of J_ij over the box (Taylor with the Lagrange remainder on the
+    segment [y_e, y_s], inside the convex box)."""
+    T_lo, T_hi, p, t = box
+    half = np.array([max(T_hi - g, g - T_lo), p, t])
+    T_abs = max(abs(T_lo), abs(T_hi))
+    D = np.zeros((3, 3, 3))
+    r = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            c, a, F, G = JACOBIAN_ENTRIES[i][j]
+            if c == 0:
+                continue
+            Tp = g ** a
+            D[i, j] = c * np.array([a * _factor(F, 0, 0.0) * _factor(G, 0, 0.0),
+                                    Tp * _factor(F, 1, 0.0) * _factor(G, 0, 0.0),
+                                    Tp * _factor(F, 0, 0.0) * _factor(G, 1, 0.0)])
+            Ta = T_abs ** a
+            fb = lambda k: _factor_bound(F, k, p)  # noqa: E731
+            gb = lambda k: _factor_bound(G, k, t)  # noqa: E731
+            H = abs(c) * np.array([[0.0, a * fb(1) * gb(0), a * fb(0) * gb(1)],
+                                   [a * fb(1) * gb(0), Ta * fb(2) * gb(0), Ta * fb(1) * gb(1)],
+                                   [a * fb(0) * gb(1), Ta * fb(1) * gb(1), Ta * fb(0) * gb(2)]])
+            r[i, j] = 0.5 * half @ H @ half
+    return D, half, r
+
+
+def _ball_polytope(n_directions: int = 32) -> np.ndarray:
+    """Vertices of a polytope containing the unit ball: the intersection of the half-spaces
+    uᵀz <= 1 tangent to the sphere at ``n_directions`` Fibonacci points (32: 60 vertices, radius <= 1.13)."""
+    from scipy.spatial import HalfspaceIntersection
+    k = np.arange(n_directions) + 0.5
+    z = 1 - 2 * k / n_directions
+    a = math.pi * (1 + 5 ** 0.5) * k
+    U = np.c_[np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z]
+    H = HalfspaceIntersection(np.c_[U, -np.ones(len(U))], np.zeros(3))
+    V = H.intersections
+    if not np.all(U @ V.T <= 1 + 1e-9) or np.min(np.linalg.norm(V, axis=1)) < 1 - 1e-9:
+        raise CertificateError("the polytope around the ball of biases is not what it should be")
+    return V
+
+
+def jacobian_change_enclosure(bound: float, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """An enclosure of the biased Jacobian changes J(y_s(d)) − J(y_e), ‖d‖ <= ``bound``, that keeps
+    the correlation of the entries (all driven by the same three numbers, and ‖d‖ <= d̄ rather than a
+    box of them): returns (L, R) with every change in {L z : z ∈ Z} ⊕ {|R'| <= R}, Z a polytope
+    containing the ball ‖z‖ <= d̄ (its vertices: :func:`_ball_polytope`), L = D·G (:func:`_jacobian_taylor`),
+    G the map z = (gθ, −gφ, ΔT) ↦ Δy.  Why: a_0(y_s) = −d, and a_0(y) = (T cφ sθ, −T sφ,
+    T cφ cθ − g) = z + ε with |ε| <= (d̄ sin θ̄ + g((1 − cos φ̄) sin θ̄ + θ̄ − sin θ̄),
+    d̄ sin φ̄ + g(φ̄ − sin φ̄), T_max(1 − cos φ̄ cos θ̄)) on the box of :func:`steady_state_box`, so
+    z ∈ Ball(d̄) ⊕ box(ε) and Δy = G z; with the Taylor remainder r of J,
+    J(y_s) − J(y_e) ∈ L·Ball(d̄) ⊕ box(|L| ε + r).  Returns (vertices of L·Z (n, 3, 3), R (3, 3))."""
+    g, b = vehicle.g, bound
+    box = steady_state_box(vehicle, b)
+    D, half, r = _jacobian_taylor(box, g)
+    _, T_hi, p, t = box
+    eps = np.array([b * math.sin(t) + g * ((1 - math.cos(p)) * math.sin(t) + t - math.sin(t)),
+                    b * math.sin(p) + g * (p - math.sin(p)),
+                    T_hi * (1 - math.cos(p) * math.cos(t))])
+    G = np.array([[0.0, 0.0, 1.0], [0.0, -1.0 / g, 0.0], [1.0 / g, 0.0, 0.0]])   # Δy = (ΔT, φ, θ) = G z
+    L = np.einsum("ija,ab->ijb", D, G)
+    Z = b * _ball_polytope()
+    return np.einsum("ijb,vb->vij", L, Z), np.abs(L) @ eps + r
+
+
+def _enclosure_vertices(lin: np.ndarray, R: np.ndarray, enumerate_entries: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices (n, 3, 3) of conv(lin) ⊕ {|R'_ij| <= R_ij} over the ``enumerate_entries``
+    largest entries of R (a superset of the extreme points of that set: enough for the maximum of
+    a convex function), and the rest of R (3, 3), which :func:`_vertex_maxima` bounds by norms."""
+    order = np.argsort(R.ravel())[::-1]
+    keep = np.zeros(9, bool)
+    keep[order[:enumerate_entries]] = True
+    keep &= R.ravel() > 0
+    Rk = np.where(keep.reshape(3, 3), R, 0.0)
+    rv = _box_vertices(-Rk, Rk)                                        # (2^m, 3, 3)
+    return (lin[:, None] + rv[None]).reshape(-1, 3, 3), R - Rk
+
+
 @dataclass(frozen=True, eq=False)
 class LinearMargin:
     """The linear part of the decrease condition over the biased steady states, measured against
     ℓ(e, Ke) = eᵀQ*e (module doc): ``mu`` = −max_E λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½) and
     ``g`` (6,) with g_i = max_E ‖P^-½ A_Eᵀ P E_i‖ (E_i the i-th position/velocity unit vector), over
-    the vertices E of the box of J(y_s) − J(y_e), A_E = A_K + Σ_n W_n E N_n.  Both are convex in E,
-    so their vertex maxima bound the whole box.  At d = 0, μ = κ − 1 exactly."""
+    the vertices E of a convex set containing every J(y_s) − J(y_e), A_E = A_K + Σ_n W_n E N_n.
+    Both are convex in E, so their vertex maxima bound the whole set.  Two enclosures are used,
+    and each number is the better of the two bounds: the entrywise box
+    (:func:`jacobian_change_intervals`) and the image of the ball of biases with a remainder box
+    (:func:`jacobian_change_enclosure`).  At d = 0, μ = κ − 1 exactly."""
 
     mu: float
     g: np.ndarray
     vertices: int
 
 
-def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
-                  steady_box: tuple[float, float, float, float], g: float) -> LinearMargin:
+def _vertex_maxima(st: LinearStructure, K, P, Q_star, V, rest=None) -> tuple[float, np.ndarray]:
+    """(max λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½), max row norms g) over E ∈ conv(V) ⊕ {|R'| <= rest}
+    (class doc of LinearMargin): the maxima over the vertices V (n, 3, 3), and for the entries of
+    ``rest`` a perturbation bound — with Δ = Σ_ij R'_ij B_ij (B_ij the model's matrix of entry ij) and
+    ρ = Σ_ij rest_ij ‖P^½ B_ij Q*^-½ᵀ‖ >= ‖P^½ Δ Q*^-½ᵀ‖, λmax grows by at most
+    2ρ‖P^½ A_E Q*^-½ᵀ‖ + ρ² (Weyl's inequality) and g_i by Σ_ij rest_ij ‖P^-½ B_ijᵀ P e_i‖."""
     Lq = np.linalg.inv(np.linalg.cholesky(Q_star))           # Q*^-½ (a congruence: same λmax sign)
-    Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
+    Ph = scipy.linalg.sqrtm(P).real
+    Pmh = np.linalg.inv(Ph)
     N = st.Mz + st.Ms @ K
     A_K = st.A + st.B @ K
-    lo, hi = jacobian_change_intervals(steady_box, g)
+    rho, grow = 0.0, np.zeros(6)
+    if rest is not None:
+        for i, j in zip(*np.nonzero(rest)):
+            E = np.zeros((3, 3))
+            E[i, j] = 1.0
+            Bij = np.einsum("nab,bc,ncd->ad", st.W, E, N)
+            rho += rest[i, j] * np.linalg.norm(Ph @ Bij @ Lq.T, 2)
+            grow += rest[i, j] * np.linalg.norm((P @ Bij)[:6] @ Pmh, axis=1)
     worst, gmax = -np.inf, np.zeros(6)
-    V = _box_vertices(lo, hi)
-    for E in V:
-        A_E = A_K + np.einsum("nij,jk,nkl->il", st.W, E, N)
-        worst = max(worst, eig_max(Lq @ (A_E.T @ P @ A_E - P + Q_star) @ Lq.T))
-        G = (P @ A_E)[:6]                                     # rows E_iᵀ P A_E, i = p, v
-        gmax = np.maximum(gmax, np.linalg.norm(G @ Pmh, axis=1))
-    return LinearMargin(float(-worst), gmax, len(V))
+    for chunk in np.array_split(V, max(1, len(V) // 512)):
+        A_E = A_K[None] + np.einsum("nij,vjk,nkl->vil", st.W, chunk, N)
+        M = Lq @ (np.swapaxes(A_E, 1, 2) @ P @ A_E - P + Q_star) @ Lq.T
+        lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, -1]
+        if rho > 0:
+            lam = lam + 2 * rho * np.linalg.norm(Ph @ A_E @ Lq.T, 2, axis=(1, 2)) + rho * rho
+        worst = max(worst, float(lam.max()))
+        G = (P @ A_E)[:, :6]                                  # rows E_iᵀ P A_E, i = p, v
+        gmax = np.maximum(gmax, np.linalg.norm(G @ Pmh, axis=2).max(axis=0))
+    return worst, gmax + grow
+
+
+def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
+                  vehicle: Vehicle, bias_bound: float) -> LinearMargin:
+    """:class:`LinearMargin` over the biases ‖d‖ <= ``bias_bound``."""
+    lo, hi = jacobian_change_intervals(steady_state_box(vehicle, bias_bound), vehicle.g)
+    V1 = _box_vertices(lo, hi)
+    V2, rest = _enclosure_vertices(*jacobian_change_enclosure(bias_bound, vehicle))
+    w1, g1 = _vertex_maxima(st, K, P, Q_star, V1)
+    w2, g2 = _vertex_maxima(st, K, P, Q_star, V2, rest)
+    return LinearMargin(float(-min(w1, w2)), np.minimum(g1, g2), len(V1) + len(V2))
 
 
 def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
@@ -471,6 +683,16 @@ def _largest_level(ok, hi: float, iters: int = 60) -> float:
     return lo
 
 
+def rate_levels(spec: FlightSpec, K: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The largest levels δ_j for which |(K − S)_j e| <= r_j on {eᵀPe <= δ}: r_j² / ((K − S)_j P⁻¹
+    (K − S)_jᵀ) (support function; inf for a channel without a limit).  (K − S) e = s − s_prev is
+    the local controller's set-point change (the bias cancels)."""
+    if spec.rate_limit is None:
+        return np.full(3, np.inf)
+    G = K - spec.selector
+    return spec.rate_limit**2 / np.einsum("ij,jk,ik->i", G, np.linalg.inv(P), G)
+
+
 def input_margins(spec: FlightSpec, steady_box) -> np.ndarray:
     """Distance of the target set-points s_s = y_s / k to the bounds of U (4), the worst over the
     steady states of ``steady_box``: (thrust, roll, pitch)."""
@@ -487,16 +709,20 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     Raises :class:`CertificateError` when no positive level exists (e.g. a bias bound so large that
     the Jacobian's change alone exceeds the margin κ)."""
     veh, lay = spec.vehicle, spec.layout
-    st = linear_structure(spec.loop, Layout(thrust=lay.thrust, disturbance=False), veh.dt, veh.g)
-    A, B, Q, R = st.A, st.B, spec.Q_state, spec.R
+    st = linear_structure(spec.loop, lay, veh.dt, veh.g)
+    A, B, nz = st.A, st.B, lay.nz
+    W = spec.cost_matrix()                                   # ℓ(e, σ) with its cross term (rate cost)
+    Qt, Nt, Rt = W[:nz, :nz], W[:nz, nz:], W[nz:, nz:]
     try:
-        P_lqr = scipy.linalg.solve_discrete_are(A, B, Q, R)
+        P_lqr = scipy.linalg.solve_discrete_are(A, B, Qt, Rt, s=Nt)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise CertificateError(f"{spec.name}: the LQR Riccati equation has no stabilising solution: {exc}") from None
     P_lqr = 0.5 * (P_lqr + P_lqr.T)
-    K = -np.linalg.solve(R + B.T @ P_lqr @ B, B.T @ P_lqr @ A)
+    K = -np.linalg.solve(Rt + B.T @ P_lqr @ B, B.T @ P_lqr @ A + Nt.T)
     A_K = A + B @ K
-    Q_star = Q + K.T @ R @ K
+    IK = np.vstack([np.eye(nz), K])
+    Q_star = IK.T @ W @ IK
+    Q_star = 0.5 * (Q_star + Q_star.T)
     residual = float(np.max(np.abs(A_K.T @ P_lqr @ A_K - P_lqr + Q_star)))
     P = spec.kappa * P_lqr
     Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
@@ -507,8 +733,9 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
         raise CertificateError(f"{spec.name}: the target set-points of the biases ‖d‖ <= {spec.disturbance_bound:g} "
                                f"reach the bounds of U (margins {margins.tolist()}); lower disturbance_bound")
     Pinv = np.linalg.inv(P)
-    delta_in = float(np.min(margins**2 / np.einsum("ij,jk,ik->i", K, Pinv, K)))
-    lin = linear_margin(st, K, P, Q_star, box_s, veh.g)
+    delta_rate = float(np.min(rate_levels(spec, K, P)))
+    delta_in = float(min(np.min(margins**2 / np.einsum("ij,jk,ik->i", K, Pinv, K)), delta_rate))
+    lin = linear_margin(st, K, P, Q_star, veh, spec.disturbance_bound)
     if not lin.mu > 0:
         raise CertificateError(
             f"{spec.name}: over the steady states of the biases ‖d‖ <= {spec.disturbance_bound:g} the linear part "
@@ -518,12 +745,12 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     delta = min(delta_in, delta_rem)
     if not delta > 0:
         raise CertificateError(f"{spec.name}: no positive terminal level satisfies the remainder condition")
-    binding = "inputs" if delta_in <= delta_rem else "remainder"
+    binding = ("rate limits" if delta_rate <= delta_in else "inputs") if delta_in <= delta_rem else "remainder"
     rem = remainder_bound(delta, st, K, P, Q_star, box_s)
     excess_at = excess(delta)
     rho = 1.0 - q
-    # u-NMPC: γ_k on X_f (module doc, point 4)
-    Lq = np.linalg.inv(np.linalg.cholesky(Q))
+    # u-NMPC: γ_k on X_f (module doc, point 4), against ℓ*(e) >= eᵀQ_ℓe
+    Lq = np.linalg.inv(np.linalg.cholesky(spec.least_cost_matrix()))
     lam_PQ = eig_max(Lq @ P @ Lq.T)
     lam_l = eig_max(Pmh @ Q_star @ Pmh)
     k = np.arange(1, max(gamma_horizon, spec.N) + 1)
@@ -534,7 +761,7 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
     return FlightDesign(spec=spec, structure=st, K=K, P_lqr=P_lqr, Q_star=Q_star, q=float(q), linear=lin,
                         delta=float(delta), delta_input=delta_in, delta_remainder=float(delta_rem), binding=binding,
                         remainder=rem, excess=excess_at, steady_box=box_s, rho=float(rho), lqr_residual=residual, gammas=gam,
-                        N_min=N_min, alpha=float(alpha), sublevel=float(delta / lam_PQ))
+                        N_min=N_min, alpha=float(alpha), sublevel=float(delta / lam_PQ), delta_rate=delta_rate)
 
 
 def flight_verdict(d: FlightDesign, audit=None, N: int | None = None) -> tuple[bool, str]:

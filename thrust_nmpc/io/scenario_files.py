@@ -37,7 +37,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..certificates.design_kind import CertifiedDesign
-from ..checks import flag, integer, number, seed
+from ..checks import flag, integer, number
 from ..errors import ParameterError
 from ..nmpc.problem import StateConstraints
 from ..nmpc.settings import ControllerSettings, settings_from_dict
@@ -81,19 +81,7 @@ def _plant(data: dict, path) -> PlantSettings | None:
     table = data["plant"]
     if not isinstance(table, dict):
         raise ParameterError(f"{path}: plant={table!r} must be a table")
-    try:                                         # checked here too: the plant hands them to numpy, scipy
-        if "seed" in table:
-            seed("seed", table["seed"])
-        for key in ("rtol", "atol"):
-            if key in table and isinstance(table[key], (int, float)) and not isinstance(table[key], bool):
-                number(key, table[key], low=0.0, low_open=True)
-    except ParameterError as exc:
-        raise ParameterError(f"{path}[plant]: {exc}") from None
-    try:
-        return PlantSettings(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()})
-    except (TypeError, ValueError) as exc:       # e.g. noise_std that is not three numbers
-        msg = str(exc)
-        raise ParameterError(msg if msg.startswith(str(path)) else f"{path}[plant]: {msg}") from None
+    return PlantSettings.from_table(table, f"{path}[plant]")
 
 
 def _constraints(data: dict, path) -> StateConstraints | None:

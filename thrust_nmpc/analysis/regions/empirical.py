@@ -29,8 +29,7 @@ def region_plant(scenario, psi: float):
     L = scenario.design.inner_loop
     if L is not None:
         tau_T = L.tau_thrust if L.thrust_state else 0.0
-        return PlantSettings(attitude_tau=(L.tau_roll, L.tau_pitch), attitude_gain=(L.gain_roll, L.gain_pitch),
-                             thrust_tau=tau_T, thrust_gain=L.gain_thrust, delay_steps=delay, yaw0=float(psi))
+        return PlantSettings.from_inner_loop(L, tau_thrust=tau_T, delay_steps=delay, yaw0=float(psi))
     return PlantSettings(delay_steps=delay, yaw0=float(psi)) if delay else None
 
 
