@@ -503,7 +503,7 @@ class SimulatedPlant:
         while len(self.received) < k:                    # a plant advanced from k > 0 without history
             self.received.append(self.vehicle.u_e.copy())
         self.received.append(u.copy())
-        veh, s = self.vehicle, self.s
+        veh = self.vehicle
         dt = veh.dt
         t0, t1 = k * dt, (k + 1) * dt
         # the segments of [t0, t1] where every channel's delayed set-point is constant
