@@ -22,7 +22,7 @@ A **design file** holds a controller spec::
 A file may start from another with ``base = "other.toml"`` (:mod:`.toml_files`).  A scenario file
 holds a design in its ``[design]`` table (:mod:`.scenarios`).  Unknown keys are errors.
 
-A **flight design** (``model = "inner-loop"``, issue 10) is certified for the inner-loop-aware
+A **flight design** (``model = "inner-loop"``: Section VII's vehicle with its inner loop) is certified for the inner-loop-aware
 model (:mod:`thrust_nmpc.certificates.flight`) instead of (1)::
 
     name = "Flight NMPC-t"

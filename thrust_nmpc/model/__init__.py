@@ -1,6 +1,6 @@
 """The vehicle model: parameters and input set (4), dynamics (1)-(3), the feedback-linearisation
-controller (22)-(26), the costs (8)-(9), and the inner loop's lags driving the translational
-dynamics (:mod:`.inner_loop`, issue 10).  numpy only."""
+controller (22)-(26), the costs (8)-(9), and the inner loop's responses (first- or second-order
+attitude, motor lag, dead times) driving the translational dynamics (:mod:`.inner_loop`).  numpy only."""
 
 from .costs import quadratic_form, stage_cost, terminal_cost
 from .inner_loop import Discretisation, InnerLoop, Layout, LinearStructure, linear_structure, step_array
