@@ -1,0 +1,374 @@
+"""A tighter proof that the NMPC-t problem (6)-(7) is infeasible from a state: a separating
+hyperplane whose reachability bound keeps the coupling between the set-points, the inner-loop
+states and the node accelerations (a Lagrangian dual of that coupling).  numpy and scipy only.
+
+**The lifted prediction** (:func:`horizon_structure`).  One sample of a prediction model with an
+:func:`~thrust_nmpc.nmpc.reachability.affine_structure` is x⁺ = A x + B s + Σ_n W_n a_ψ(y_n),
+y_n = Mx_n x + Ms_n s.  Unrolled over the horizon with the set-points stacked in z = (s_0, …,
+s_{N−1}) ∈ S = U^N (4) and the accelerations of the K = N·M nodes in a = (a_1, …, a_K):
+
+    x(N) = Φ x0 + Γ z + Σ_k Λ_k a_k,        y_k = Ψ_k x0 + L_k z          (k = (stage i, node n)),
+
+provided no output depends on an acceleration (Mx_n annihilates the acceleration part of every
+x_i: the inner loop does not feel p, v — checked exactly, else there is no structure).  This is
+the whole model, for any linear inner loop: first- or second-order channels (the rows of L_k are
+the impulse-response sums of the channel, of either sign when it overshoots), dead times and the
+previous set-point as a state (more linear states), constant bias states (in Φ).  Every reachable
+output then lies in the exact interval box Y_k = Ψ_k x0 + L_k S = [c_k − |L_k| r, c_k + |L_k| r]
+(c_k the image of S's centre, r its half-widths), tighter than hull(y(0), k·U) and valid when the
+response is not a convex combination.
+
+**The bound.**  For a direction h on the steered states and any multipliers μ_k ∈ ℝ³ of the
+couplings y_k = Ψ_k x0 + L_k z, every plan z ∈ S satisfies
+
+    hᵀx(N) = hᵀΦx0 + Σ_k μ_kᵀΨ_k x0 + (Γᵀh + Σ_k L_kᵀμ_k)ᵀz + Σ_k [w_kᵀa_ψ(y_k) − μ_kᵀy_k]
+           >= hᵀΦx0 + Σ_k μ_kᵀΨ_k x0 + min_{z ∈ S} rᵀz + Σ_k min_{y ∈ Y_k} f_k(y)  =: m(h, μ),
+
+w_k = Λ_kᵀh, r = Γᵀh + Σ_k L_kᵀμ_k, f_k(y) = w_kᵀa_ψ(y) − μ_kᵀy.  If m(h, μ) > max_{X_f} hᵀx =
+hᵀx_s + sqrt(δ hᵀP⁻¹h) (X_f centred at the target x_s of x0's bias; :class:`SeparationBound`),
+no plan reaches X_f: x0 ∉ X_N.  With μ = 0 this is the relaxation of
+:mod:`~thrust_nmpc.nmpc.reachability` (set-points and node accelerations free); maximising over μ
+is the Lagrangian dual of the coupling, whose value is the bound with every f_k replaced by its
+convex envelope over Y_k, tied to the set-points by y_k = Ψ_k x0 + L_k z.  The state constraints
+(21) and any rate limits only shrink the feasible plans: the proof holds with them.
+
+**Each term is bounded from below with no solver.**  min_{z ∈ S} rᵀz = Σ_j min(lo_j r_j, hi_j r_j)
+exactly.  f_k is linear in the thrust T (a_ψ = T d(φ, θ, ψ) − g e_z), so its minimum is at
+T ∈ {T_lo, T_hi}; for each, F(φ, θ) = T w_kᵀd(φ, θ) − μ_φφ − μ_θθ is evaluated with its gradient
+on a G × G grid of the angle box (spacings s_φ, s_θ); every point of the box is within
+r = (s_φ/2, s_θ/2) of a grid point p, and by Taylor's theorem
+
+    F(p + Δ) >= F(p) − |∂_φF(p)| r_φ − |∂_θF(p)| r_θ − ½ H (r_φ² + r_θ²),   H = 2|T|‖w_k‖,
+
+H bounding the spectral norm of ∇²F (every second derivative of d has norm <= 1, so the 2 × 2
+Hessian of w_kᵀd has entries <= ‖w_k‖).  The grid minimum of the right side bounds min f_k from
+below.  Rounding: the boxes are widened by a relative 1e-12 and the gap returned is the computed
+one minus ``allowance`` = 1e-9 · Σ|terms| (the terms are sums of a few dozen float64 products,
+each ~1e-16 relative), so a positive gap is a proof that involves no NLP solver.
+
+**Finding (h, μ)** (:meth:`DualSeparation.search`): m(h, μ) − hᵀx_s is concave and positively
+homogeneous in (h, μ), and sqrt(δ hᵀP⁻¹h) = ‖C h‖ (C = √δ Lᵀ, P⁻¹ = LLᵀ), so the best bound is
+max {m − hᵀx_s : ‖Ch‖ <= 1} > 1.  It is found by a cutting-plane linear programme (HiGHS):
+each min_{Y_k} f_k replaced by a variable t_k <= f_k(y) at sampled outputs y (the corners of Y_k
+at first, then the minimisers the rigorous evaluation finds: column generation), the ball by
+tangent cuts u_lᵀCh <= 1 (first the faces of a box around it, then at each iterate).  The LP only
+proposes (h, μ); the proof is the rigorous evaluation above.  An LP optimum <= 1 shows that the
+sampled relaxation — hence the rigorous bound — cannot prove this state: the search stops there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.dynamics import acceleration_array
+from .reachability import SeparationBound, affine_structure
+
+__all__ = ["HorizonStructure", "horizon_structure", "DualCertificate", "DualSeparation", "node_minima"]
+
+#: angle grid of the rigorous node minima (per side)
+GRID = 33
+#: relative rounding allowance of a gap (module doc)
+ALLOWANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class HorizonStructure:
+    """The prediction unrolled over N stages (module doc), on the steered states:
+    x(N)_z = ``Phi`` x0 + ``Gam`` z + Σ_k ``Lam``[k] a_k, y_k = ``Psi``[k] x0 + ``L``[k] z; z ∈ [``lo``, ``hi``]
+    (3N, stage-major); ``stage``[k] the stage of node k.  Shapes: Phi (nz, nx), Gam (nz, 3N),
+    Lam (K, nz, 3), Psi (K, 3, nx), L (K, 3, 3N)."""
+
+    N: int
+    nz: int
+    Phi: np.ndarray
+    Gam: np.ndarray
+    Lam: np.ndarray
+    Psi: np.ndarray
+    L: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    stage: np.ndarray
+
+    @property
+    def K(self) -> int:
+        return len(self.Lam)
+
+    def output_boxes(self, x0, box=None) -> tuple[np.ndarray, np.ndarray]:
+        """The exact interval boxes Y_k (K, 3) of the node outputs reachable from x0 over S (or
+        over the sub-box ``box`` = (lo, hi) of S), widened by a relative 1e-12 (module doc)."""
+        lo, hi = (self.lo, self.hi) if box is None else box
+        c0 = 0.5 * (lo + hi)
+        r0 = 0.5 * (hi - lo)
+        c = self.Psi @ np.asarray(x0, float) + self.L @ c0
+        rad = np.abs(self.L) @ r0
+        pad = 1e-12 * (np.abs(c) + rad) + 1e-300
+        return c - rad - pad, c + rad + pad
+
+    def terminal(self, x0, Z, A) -> np.ndarray:
+        """x(N)_z for the set-points Z (3N,) and node accelerations A (K, 3) (a check of the map)."""
+        return self.Phi @ np.asarray(x0, float) + self.Gam @ np.ravel(Z) + np.einsum("kij,kj->i", self.Lam, A)
+
+    def outputs(self, x0, Z) -> np.ndarray:
+        """y_k (K, 3) for the set-points Z (3N,)."""
+        return self.Psi @ np.asarray(x0, float) + self.L @ np.ravel(Z)
+
+
+def horizon_structure(model, N: int, lo, hi) -> HorizonStructure | None:
+    """The :class:`HorizonStructure` of ``model`` over N stages with set-points in the box
+    [lo, hi] (3,) per stage; None when the model has no affine structure or an output depends on
+    a node acceleration."""
+    st = affine_structure(model)
+    if st is None:
+        return None
+    A, B, W, Mx, Ms, nz = st.A, st.B, st.W, st.Mx, st.Ms, st.nz
+    nx, M = A.shape[0], len(W)
+    K, nzv = N * M, 3 * N
+    Phi, G, Lm = np.eye(nx), np.zeros((nx, nzv)), np.zeros((nx, 3 * K))
+    Psi, L, stage = [], [], []
+    for i in range(N):
+        for n in range(M):
+            if np.any(Mx[n] @ Lm != 0.0):               # exact: the outputs must not feel a
+                return None
+            Psi.append(Mx[n] @ Phi)
+            Lk = Mx[n] @ G
+            Lk[:, 3 * i:3 * i + 3] += Ms[n]
+            L.append(Lk)
+            stage.append(i)
+        Phi, G, Lm = A @ Phi, A @ G, A @ Lm
+        G[:, 3 * i:3 * i + 3] += B
+        for n in range(M):
+            Lm[:, 3 * (i * M + n):3 * (i * M + n) + 3] += W[n]
+    Lam = np.stack([Lm[:nz, 3 * k:3 * k + 3] for k in range(K)])
+    lo, hi = np.tile(np.asarray(lo, float), N), np.tile(np.asarray(hi, float), N)
+    return HorizonStructure(N, nz, Phi[:nz], G[:nz], Lam, np.stack(Psi), np.stack(L), lo, hi, np.array(stage))
+
+
+def node_minima(w, mu, ylo, yhi, psi: float, g: float, grid: int = GRID) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower bounds of min_{y ∈ [ylo, yhi]} w_kᵀa_ψ(y) − μ_kᵀy for K nodes (rows), the module
+    doc's Taylor bound on a ``grid`` × ``grid`` angle grid: (bounds (K,), the grid minimisers
+    (K, 3), Σ|terms| (K,) for the rounding allowance)."""
+    w, mu = np.atleast_2d(w), np.atleast_2d(mu)
+    K = len(w)
+    u = np.linspace(0.0, 1.0, grid)
+    phi = ylo[:, 1:2] + (yhi[:, 1:2] - ylo[:, 1:2]) * u            # (K, G)
+    th = ylo[:, 2:3] + (yhi[:, 2:3] - ylo[:, 2:3]) * u
+    r_phi = 0.5 * (yhi[:, 1] - ylo[:, 1]) / (grid - 1) * (1 + 1e-12)
+    r_th = 0.5 * (yhi[:, 2] - ylo[:, 2]) / (grid - 1) * (1 + 1e-12)
+    c, s = math.cos(psi), math.sin(psi)
+    wx, wy = w[:, 0] * c + w[:, 1] * s, -w[:, 0] * s + w[:, 1] * c      # w in the yaw frame
+    wz = w[:, 2]
+    cf, sf = np.cos(phi)[:, :, None], np.sin(phi)[:, :, None]          # (K, G, 1)
+    ct, stt = np.cos(th)[:, None, :], np.sin(th)[:, None, :]           # (K, 1, G)
+    X, Y, Z = (v[:, None, None] for v in (wx, wy, wz))
+    p = cf * (X * stt + Z * ct) - Y * sf                               # w_kᵀd(φ, θ)
+    p_phi = -sf * (X * stt + Z * ct) - Y * cf
+    p_th = cf * (X * ct - Z * stt)
+    wn = np.linalg.norm(w, axis=1)
+    mphi, mth, mT = (mu[:, j][:, None, None] for j in (1, 2, 0))
+    PH, TH = phi[:, :, None], th[:, None, :]
+    best = np.full(K, np.inf)
+    arg = np.zeros((K, 3))
+    mag = np.zeros(K)
+    for T in (ylo[:, 0], yhi[:, 0]):
+        Tk = T[:, None, None]
+        F = Tk * p - mphi * PH - mth * TH
+        lb = (F - np.abs(Tk * p_phi - mphi) * r_phi[:, None, None] - np.abs(Tk * p_th - mth) * r_th[:, None, None]
+              - np.abs(T * wn)[:, None, None] * (r_phi ** 2 + r_th ** 2)[:, None, None])
+        flat = lb.reshape(K, -1)
+        j = flat.argmin(axis=1)
+        v = flat[np.arange(K), j] - mu[:, 0] * T
+        mag = np.maximum(mag, np.abs(flat).max(axis=1) + np.abs(mu[:, 0] * T))
+        jf, jt = np.unravel_index(j, (grid, grid))
+        take = v < best
+        best = np.where(take, v, best)
+        arg = np.where(take[:, None], np.stack([T, phi[np.arange(K), jf], th[np.arange(K), jt]], -1), arg)
+    return best - g * wz, arg, mag + np.abs(g * wz)
+
+
+@dataclass(frozen=True, eq=False)
+class DualCertificate:
+    """Result of :meth:`DualSeparation.search` / :meth:`DualSeparation.certificate`: ``proven``
+    when ``gap`` > 0 (already net of the rounding ``allowance``); ``h`` the direction (steered
+    states), ``mu`` (K, 3) the multipliers; ``bound_limit`` the LP's optimum − 1 when the search
+    stopped on it (no proof of this kind exists for the state up to the sampling), else NaN;
+    ``lps`` the LPs solved."""
+
+    proven: bool
+    gap: float
+    h: np.ndarray
+    mu: np.ndarray
+    N: int
+    allowance: float = 0.0
+    bound_limit: float = float("nan")
+    lps: int = 0
+    relaxed_plan: np.ndarray | None = None
+
+    def explain(self) -> str:
+        if not self.proven:
+            return f"no dual separation proof for N = {self.N} (best gap {self.gap:.3g} <= 0)"
+        return (f"no input sequence in U reaches X_f in N = {self.N} steps: a hyperplane separates X_f from a "
+                f"convex superset of the reachable states that keeps the set-point/inner-loop coupling "
+                f"(Lagrangian dual, gap {self.gap:.3g} > 0 net of a rounding allowance {self.allowance:.2g})")
+
+
+class DualSeparation:
+    """The bound of the module doc for one NMPC-t problem and yaw ψ.  :meth:`gap` (x0, h, μ)
+    evaluates it rigorously; :meth:`search` finds (h, μ) by the cutting-plane LP.  Raises
+    ValueError for a model without a :func:`horizon_structure`."""
+
+    def __init__(self, problem, psi: float = 0.0, grid: int = GRID):
+        veh = problem.vehicle
+        hs = horizon_structure(problem.model, problem.N, veh.u_lower, veh.u_upper)
+        if hs is None:
+            raise ValueError(f"no lifted affine structure for the prediction model {problem.model.name!r}")
+        self.hs, self.sep = hs, SeparationBound(problem, psi)
+        self.psi, self.g, self.delta, self.N = float(psi), veh.g, problem.delta, problem.N
+        self.grid = int(grid)
+        self.P, self.Pinv = self.sep.P, self.sep.Pinv
+        Lc = np.linalg.cholesky(0.5 * (self.Pinv + self.Pinv.T))
+        self.C = math.sqrt(self.delta) * Lc.T                  # ‖C h‖ = sqrt(δ hᵀP⁻¹h)
+
+    # ------------------------------------------------------------------ the rigorous bound
+    def gap(self, x0, h, mu=None, box=None) -> float:
+        """m(h, μ) − max_{X_f} hᵀx net of the rounding allowance (module doc): > 0 proves x0 ∉ X_N
+        (no plan with set-points in ``box`` reaches X_f, when a sub-box of S is given)."""
+        return self.evaluate(x0, h, mu, box)[0]
+
+    def evaluate(self, x0, h, mu=None, box=None):
+        """(gap net of the allowance, allowance, node minimisers (K, 3))."""
+        hs = self.hs
+        zlo, zhi = (hs.lo, hs.hi) if box is None else box
+        x0 = np.asarray(x0, float)
+        h = np.asarray(h, float)
+        mu = np.zeros((hs.K, 3)) if mu is None else np.asarray(mu, float).reshape(hs.K, 3)
+        if h.shape != (hs.nz,) or not (np.all(np.isfinite(h)) and np.all(np.isfinite(mu))) or not np.any(h):
+            return -np.inf, 0.0, None
+        ylo, yhi = hs.output_boxes(x0, box)
+        w = hs.Lam.transpose(0, 2, 1) @ h                       # (K, 3)
+        r = hs.Gam.T @ h + np.einsum("kij,ki->j", hs.L, mu)
+        lin = np.minimum(zlo * r, zhi * r)
+        nodes, arg, nmag = node_minima(w, mu, ylo, yhi, self.psi, self.g, self.grid)
+        free = float(h @ (hs.Phi @ x0))
+        cpl = np.einsum("ki,kij,j->k", mu, hs.Psi, x0)
+        centre = float(h @ self.sep.center(x0))
+        ball = math.sqrt(max(float(self.delta * h @ self.Pinv @ h), 0.0))
+        total = free + float(cpl.sum()) + float(lin.sum()) + float(nodes.sum()) - centre - ball
+        mag = (abs(free) + float(np.abs(cpl).sum()) + float(np.abs(lin).sum()) + float(nmag.sum()) + abs(centre)
+               + ball)
+        allowance = ALLOWANCE * mag
+        return total - allowance, allowance, arg
+
+    def certificate(self, x0, h, mu=None, box=None) -> "DualCertificate":
+        g, al, _ = self.evaluate(x0, h, mu, box)
+        mu = np.zeros((self.hs.K, 3)) if mu is None else np.asarray(mu, float).reshape(self.hs.K, 3)
+        return DualCertificate(bool(g > 0), float(g), np.asarray(h, float), mu, self.N, al)
+
+    def _relaxed_plan(self, res, nv: int, lo, hi):
+        """The set-points (N, 3) of the LP's primal (its multipliers on the rows q_j <= lo_j r_j,
+        q_j <= hi_j r_j are the weights of z_j on lo_j, hi_j): a plan of the convexified problem
+        that reaches X_f's polyhedral outer approximation — a start for the phase-1 search."""
+        m = getattr(getattr(res, "ineqlin", None), "marginals", None)
+        if m is None:
+            return None
+        a, b = np.maximum(-m[:nv], 0.0), np.maximum(-m[nv:2 * nv], 0.0)
+        w = a + b
+        z = np.where(w > 0, (a * lo + b * hi) / np.where(w > 0, w, 1.0), 0.5 * (lo + hi))
+        return z.reshape(self.N, 3)
+
+    # ------------------------------------------------------------------ the search
+    def search(self, x0, starts=(), max_lps: int = 30, box=None) -> DualCertificate:
+        """Find (h, μ) with a positive gap (module doc): first the given ``starts`` ((h, μ) pairs,
+        e.g. a neighbouring state's), then the cutting-plane LP from the corners of the boxes."""
+        from scipy.optimize import linprog
+        from scipy.sparse import coo_matrix, vstack
+
+        hs = self.hs
+        x0 = np.asarray(x0, float)
+        best = DualCertificate(False, -np.inf, np.zeros(hs.nz), np.zeros((hs.K, 3)), self.N)
+        for h0, mu0 in starts:
+            if h0 is None:
+                continue
+            c = self.certificate(x0, h0, mu0, box)
+            if c.gap > best.gap:
+                best = c
+            if c.proven:
+                return c
+        nz, K, nv = hs.nz, hs.K, 3 * hs.N
+        ih, imu, it, iq = 0, nz, nz + 3 * K, nz + 4 * K
+        nvar = iq + nv
+        zlo, zhi = (hs.lo, hs.hi) if box is None else box
+        ylo, yhi = hs.output_boxes(x0, box)
+        # objective: maximise hᵀ(Φx0 − x_s) + Σ μ_kᵀΨ_k x0 + Σ t_k + Σ q_j
+        cost = np.zeros(nvar)
+        cost[ih:imu] = hs.Phi @ x0 - self.sep.center(x0)
+        cost[imu:it] = (hs.Psi @ x0).ravel()
+        cost[it:iq] = 1.0
+        cost[iq:] = 1.0
+        # q_j <= lo_j r_j and q_j <= hi_j r_j, r = Γᵀh + Σ L_kᵀμ_k
+        R = np.hstack([hs.Gam.T, hs.L.transpose(2, 0, 1).reshape(nv, 3 * K)])     # (nv, nz + 3K)
+        rows = []
+        for b in (zlo, zhi):
+            blk = np.zeros((nv, nvar))
+            blk[:, :imu + 3 * K] = -b[:, None] * R
+            blk[np.arange(nv), iq + np.arange(nv)] = 1.0
+            rows.append(coo_matrix(blk))
+        rhs = [np.zeros(2 * nv)]
+        # samples: the 8 corners of each Y_k
+        corners = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], float)
+
+        def sample_rows(Ys):                                  # Ys (K, S, 3): t_k − (Λ_kᵀ... )·h + μ_k·y <= 0
+            Kk, S, _ = Ys.shape
+            Acc = acceleration_array(Ys, self.psi, self.g)                       # (K, S, 3)
+            Hc = -np.einsum("kij,ksj->ksi", hs.Lam, Acc)                          # coefficients of h
+            r_idx = np.arange(Kk * S)
+            k_idx = np.repeat(np.arange(Kk), S)
+            data = [Hc.reshape(-1, nz), Ys.reshape(-1, 3), np.ones((Kk * S, 1))]
+            cols = [np.tile(np.arange(nz), (Kk * S, 1)), imu + 3 * k_idx[:, None] + np.arange(3),
+                    (it + k_idx)[:, None]]
+            ri = np.concatenate([np.repeat(r_idx, c.shape[1]) for c in cols])
+            ci = np.concatenate([c.ravel() for c in cols])
+            di = np.concatenate([d.ravel() for d in data])
+            return coo_matrix((di, (ri, ci)), shape=(Kk * S, nvar))
+
+        Ys = ylo[:, None, :] + (yhi - ylo)[:, None, :] * corners[None]
+        rows.append(sample_rows(Ys))
+        rhs.append(np.zeros(K * len(corners)))
+        cut = np.zeros((2 * nz, nvar))
+        cut[:nz, :nz], cut[nz:, :nz] = self.C, -self.C
+        rows.append(coo_matrix(cut))
+        rhs.append(np.ones(2 * nz))
+        lps = 0
+        for _ in range(max_lps):
+            res = linprog(-cost, A_ub=vstack(rows).tocsr(), b_ub=np.concatenate(rhs), bounds=(None, None),
+                          method="highs")
+            lps += 1
+            if res.status != 0:
+                break
+            opt = -res.fun
+            if opt <= 1.0 + 1e-9:                              # the relaxation cannot prove x0
+                return DualCertificate(False, best.gap, best.h, best.mu, self.N, best.allowance, opt - 1.0, lps,
+                                       self._relaxed_plan(res, nv, zlo, zhi))
+            v = res.x
+            h, mu = v[:nz], v[imu:it].reshape(K, 3)
+            n = np.linalg.norm(self.C @ h)
+            if not n > 0:
+                break
+            h, mu = h / n, mu / n
+            g, al, arg = self.evaluate(x0, h, mu, box)
+            if g > best.gap:
+                best = DualCertificate(bool(g > 0), float(g), h, mu, self.N, al, lps=lps)
+            if g > 0:
+                return DualCertificate(True, float(g), h, mu, self.N, al, lps=lps)
+            u = self.C @ h
+            u /= np.linalg.norm(u)
+            c = np.zeros((1, nvar))
+            c[0, :nz] = u @ self.C
+            rows.append(coo_matrix(c))
+            rhs.append(np.ones(1))
+            if arg is not None:
+                rows.append(sample_rows(arg[:, None, :]))
+                rhs.append(np.zeros(K))
+        return DualCertificate(False, best.gap, best.h, best.mu, self.N, best.allowance, lps=lps)
