@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +44,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.dynamics import acceleration_array
 from ..nmpc.problem import NMPCProblem, check_measurement
+from ..nmpc.dual_separation import DualSeparation, horizon_structure
 from ..nmpc.reachability import SeparationBound, affine_structure, infeasibility_certificate
 from ..nmpc.solver import NMPCSolver
 from ..nmpc.warmstart import cold_start, perturbed_start
@@ -129,7 +131,9 @@ class Feasibility:
     reachability proof (infeasible), or δ − the lowest phase-1 value found (unknown, NaN when no
     solve succeeded); ``inputs``: the verified plan's inputs (feasible) or None; ``seconds``;
     ``method``: ``plan`` (verified plan), ``proof`` (reachability bound), ``local-minimum`` or
-    ``solver-failure`` (unknown); ``h``: the separating direction of a proof (else None)."""
+    ``solver-failure`` (unknown); ``h``: the separating direction of a proof (else None);
+    ``mu``: the multipliers (K, 3) of a dual separation proof
+    (:mod:`~thrust_nmpc.nmpc.dual_separation`), None for the plain reachability bound."""
 
     verdict: str
     reason: str
@@ -138,6 +142,7 @@ class Feasibility:
     seconds: float
     method: str = ""
     h: np.ndarray | None = None
+    mu: np.ndarray | None = None
 
     @property
     def feasible(self) -> bool:
@@ -154,6 +159,13 @@ def classify_feasibility(problem: NMPCProblem, x0, psi: float = 0.0, starts: int
     if cert is not None and cert.proven:
         return Feasibility("infeasible", "reachability bound: " + cert.explain(), cert.gap, None,
                            time.perf_counter() - t0, "proof", cert.h)
+    st = affine_structure(problem.model)
+    if (cert is not None and st is not None and not st.direct
+            and horizon_structure(problem.model, problem.N, problem.vehicle.u_lower, problem.vehicle.u_upper)):
+        dual = DualSeparation(problem, psi).search(x0)
+        if dual.proven:
+            return Feasibility("infeasible", "dual separation bound: " + dual.explain(), dual.gap, None,
+                               time.perf_counter() - t0, "proof", dual.h, dual.mu)
     delta = problem.delta
     best, statuses = float("nan"), []
     guesses = [cold_start(problem, x0, psi)] + [perturbed_start(problem, x0, psi, a) for a in range(1, starts + 1)]
@@ -221,7 +233,7 @@ class FeasibilityOracle:
     what makes grid lines and bisections cheap.  Deterministic for a given sequence of states."""
 
     def __init__(self, problem: NMPCProblem, psi: float = 0.0, starts: int = 2, penalty: float = 1e4,
-                 fd_step: float = 1e-6):
+                 fd_step: float = 1e-6, random_starts: int = 2):
         if not problem.terminal:
             raise ParameterError("FeasibilityOracle applies to NMPC-t problems (u-NMPC is feasible everywhere)")
         _, psi = check_measurement(np.zeros(problem.nx), psi, problem.nx)
@@ -231,7 +243,13 @@ class FeasibilityOracle:
         self.lo, self.hi = veh.u_lower, veh.u_upper
         self.bounds = [(float(self.lo[l]), float(self.hi[l])) for _ in range(self.N) for l in range(self.nu)]
         self.penalty, self.fd = float(penalty), float(fd_step)
-        self.bound = SeparationBound(problem, psi) if affine_structure(problem.model) is not None else None
+        st = affine_structure(problem.model)
+        self.bound = SeparationBound(problem, psi) if st is not None else None
+        # the dual separation where the outputs are not the inputs themselves (model (1)'s
+        # plain bound is already the exact support of its acceleration set)
+        self.dual = (DualSeparation(problem, psi) if st is not None and not st.direct
+                     and horizon_structure(problem.model, self.N, self.lo, self.hi) is not None else None)
+        self.random_starts = int(random_starts)
         n = self.N * self.nu
         self._E = np.concatenate([np.zeros((1, n)), np.eye(n) * self.fd, -np.eye(n) * self.fd])
         self.reset()
@@ -240,6 +258,7 @@ class FeasibilityOracle:
         """Forget the hints (last plan, last separating direction)."""
         self._U = None
         self._h = None
+        self._hmu = None
 
     # ------------------------------------------------------------------ phase 1 by single shooting
     def _values(self, x0, Ub: np.ndarray) -> np.ndarray:
@@ -307,12 +326,14 @@ class FeasibilityOracle:
         x0, _ = check_measurement(x0, self.psi, self.problem.nx)
         pr, delta, psi = self.problem, self.problem.delta, self.psi
 
-        def done(verdict, reason, margin, method, U=None, h=None):
+        def done(verdict, reason, margin, method, U=None, h=None, mu=None):
             if U is not None:
                 self._U = U
-            if h is not None:
+            if h is not None and mu is None:
                 self._h = h
-            return Feasibility(verdict, reason, float(margin), U, time.perf_counter() - t0, method, h)
+            if mu is not None:
+                self._hmu = (h, mu)
+            return Feasibility(verdict, reason, float(margin), U, time.perf_counter() - t0, method, h, mu)
 
         def feasible(v, U, how):
             return done("feasible", f"plan verified by simulation{how}: x(N)ᵀPx(N) = {v:.6g} <= δ = {delta:.6g}",
@@ -321,10 +342,18 @@ class FeasibilityOracle:
         def proved(p, how):
             return done("infeasible", f"reachability bound{how}: gap {p[1]:.3g} > 0", p[1], "proof", h=p[0])
 
+        def dual_proved(c, how):
+            return done("infeasible", f"dual separation bound{how}: gap {c.gap:.3g} > 0 (net of a rounding "
+                        f"allowance {c.allowance:.2g})", c.gap, "proof", h=c.h, mu=c.mu)
+
         if warm and self._h is not None:                      # 1. the neighbour's proof
             p = self._prove(x0, [self._h], search=False)
             if p is not None:
                 return proved(p, " (direction of a neighbouring state)")
+        if warm and self.dual is not None and self._hmu is not None:
+            c = self.dual.certificate(x0, *self._hmu)
+            if c.proven:
+                return dual_proved(c, " (multipliers of a neighbouring state)")
         if warm and self._U is not None:                      # 2. the neighbour's plan as it is
             ok, v, _ = verify_plan(pr, x0, psi, self._U)
             if ok:
@@ -342,14 +371,27 @@ class FeasibilityOracle:
         p = self._prove(x0, [h0, self._h if warm else None], search=True)   # 4. a proof, searched
         if p is not None:
             return proved(p, "")
-        for a in range(1, self.starts + 1):                   # 5. perturbed starts
-            v, U = self._shoot(x0, perturbed_start(pr, x0, psi, a)[1])
+        relaxed = None
+        if self.dual is not None:                             # 4b. the dual separation, searched
+            c = self.dual.search(x0, starts=[self._hmu] if (warm and self._hmu is not None) else ())
+            if c.proven:
+                return dual_proved(c, "")
+            relaxed = c.relaxed_plan
+        starts = [(f"perturbed start {a}", perturbed_start(pr, x0, psi, a)[1]) for a in range(1, self.starts + 1)]
+        if relaxed is not None:                               # the convexified problem's plan
+            starts.append(("the dual relaxation's plan", relaxed))
+        rng = np.random.default_rng(zlib.crc32(np.ascontiguousarray(x0).tobytes()))
+        for a in range(self.random_starts if self.dual is not None else 0):   # bang-bang / uniform random plans
+            R = rng.random((self.N, self.nu))
+            starts.append((f"random start {a + 1}", self.lo + (self.hi - self.lo) * (np.round(R) if a % 2 == 0 else R)))
+        for how, G in starts:                                 # 5. the other starts
+            v, U = self._shoot(x0, G)
             ok, vv, _ = verify_plan(pr, x0, psi, U)
             if ok:
-                return feasible(vv, U, f" (perturbed start {a})")
+                return feasible(vv, U, f" ({how})")
             best = min(best, v)
         return done("unknown", f"phase-1 minimum found x(N)ᵀPx(N) = {best:.6g} > δ = {delta:.6g} from "
-                    f"{len(guesses) + self.starts} starts and no reachability proof (a local minimum, or a state "
+                    f"{len(guesses) + len(starts)} starts and no reachability proof (a local minimum, or a state "
                     "near the boundary of X_N)", delta - best, "local-minimum")
 
     def _h_from(self, x0, U):

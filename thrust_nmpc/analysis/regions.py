@@ -47,7 +47,7 @@ from ..campaigns.cache import cached_controller, worker_cached
 from ..campaigns.engine import Campaign, Task
 from ..errors import ParameterError
 from ..nmpc.problem import NMPCProblem
-from ..nmpc.reachability import SeparationBound
+from ..nmpc.dual_separation import ProofCheck
 from .feasibility import FeasibilityOracle, terminal_values, verify_plan
 
 #: the slices of the issue (x–y, y–v_y, y–z; other states at rest)
@@ -179,7 +179,8 @@ def feasibility_line(problem: NMPCProblem, psi: float, points, starts: int = 2) 
                      "status": f.method, "margin": f.margin, "seconds": f.seconds, "reason": f.reason,
                      "in_Xf": bool(terminal_values(problem, x, psi) <= problem.delta),
                      "plan": None if f.inputs is None else np.asarray(f.inputs, float).ravel().tolist(),
-                     "h": None if f.h is None else np.asarray(f.h, float).tolist()})
+                     "h": None if f.h is None else np.asarray(f.h, float).tolist(),
+                     "mu": None if f.mu is None else np.asarray(f.mu, float).ravel().tolist()})
     return rows
 
 
@@ -548,14 +549,14 @@ def _check_directions(directions, nx: int) -> np.ndarray:
 def cross_check(table: pd.DataFrame, problem: NMPCProblem, grid: SliceGrid | None = None) -> dict:
     """Re-verify every point of an X_N table independently of the oracle: a ``feasible`` row's
     plan re-simulated (inputs in U, x(N) ∈ X_f); an ``infeasible`` row's proof re-evaluated
-    (the separation gap of its direction h > 0); an ``unknown`` row near the boundary (with a
+    (the gap of its direction h — with its multipliers μ for a dual separation proof — > 0); an ``unknown`` row near the boundary (with a
     ``grid``: within two grid cells of a feasible point).  Returns the counts; ``passed`` when
     every point is accounted for."""
     names = problem.model.state_names
     X = table[list(names)].to_numpy(float)
     out = {"points": len(table), "feasible": 0, "feasible_verified": 0, "infeasible": 0, "infeasible_proved": 0,
            "unknown": 0, "unknown_near_boundary": 0, "errors": int((table.get("error", pd.Series([""])) != "").sum())}
-    bounds: dict = {}
+    proofs = ProofCheck(problem)
     for i, row in enumerate(table.itertuples(index=False)):
         v = getattr(row, "verdict", None)
         if not isinstance(v, str):
@@ -566,8 +567,9 @@ def cross_check(table: pd.DataFrame, problem: NMPCProblem, grid: SliceGrid | Non
             U = np.asarray(row.plan, float).reshape(problem.N, problem.model.nu)
             out["feasible_verified"] += verify_plan(problem, X[i], psi, U)[0]
         elif v == "infeasible":
-            b = bounds.setdefault(psi, SeparationBound(problem, psi))
-            out["infeasible_proved"] += b.gap(X[i], np.asarray(row.h, float)) > 0
+            mu = getattr(row, "mu", None)
+            out["infeasible_proved"] += proofs.gap(X[i], psi, np.asarray(row.h, float),
+                                                   None if mu is None or np.ndim(mu) == 0 else mu) > 0
     if grid is not None and out["unknown"]:
         ia, ib = (state_index(names, s) for s in grid.states)
         a, b = grid.axes()

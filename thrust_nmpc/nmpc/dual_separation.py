@@ -35,10 +35,11 @@ convex envelope over Y_k, tied to the set-points by y_k = Ψ_k x0 + L_k z.  The 
 **Each term is bounded from below with no solver.**  min_{z ∈ S} rᵀz = Σ_j min(lo_j r_j, hi_j r_j)
 exactly.  f_k is linear in the thrust T (a_ψ = T d(φ, θ, ψ) − g e_z), so its minimum is at
 T ∈ {T_lo, T_hi}; for each, F(φ, θ) = T w_kᵀd(φ, θ) − μ_φφ − μ_θθ is evaluated with its gradient
-on a G × G grid of the angle box (spacings s_φ, s_θ); every point of the box is within
-r = (s_φ/2, s_θ/2) of a grid point p, and by Taylor's theorem
+on a G × G grid of the angle box (spacings s_φ, s_θ); every point of the box is p + Δ for a grid
+point p with Δ in p's cell C_p = [−r_φ, r_φ] × [−r_θ, r_θ], r = (s_φ/2, s_θ/2) (one-sided, e.g.
+[0, r_φ], for a point on the box's edge), and by Taylor's theorem
 
-    F(p + Δ) >= F(p) − |∂_φF(p)| r_φ − |∂_θF(p)| r_θ − ½ H (r_φ² + r_θ²),   H = 2|T|‖w_k‖,
+    F(p + Δ) >= F(p) + min_{Δ ∈ C_p} ∇F(p)ᵀΔ − ½ H (r_φ² + r_θ²),   H = 2|T|‖w_k‖,
 
 H bounding the spectral norm of ∇²F (every second derivative of d has norm <= 1, so the 2 × 2
 Hessian of w_kᵀd has entries <= ‖w_k‖).  The grid minimum of the right side bounds min f_k from
@@ -64,9 +65,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.dynamics import acceleration_array
-from .reachability import SeparationBound, affine_structure
+from .reachability import AffineStructure, SeparationBound, affine_structure
 
-__all__ = ["HorizonStructure", "horizon_structure", "DualCertificate", "DualSeparation", "node_minima"]
+__all__ = ["HorizonStructure", "horizon_structure", "horizon_structure_of", "lower_bound", "DualCertificate", "DualSeparation", "ProofCheck", "node_minima"]
 
 #: angle grid of the rigorous node minima (per side)
 GRID = 33
@@ -121,8 +122,13 @@ def horizon_structure(model, N: int, lo, hi) -> HorizonStructure | None:
     [lo, hi] (3,) per stage; None when the model has no affine structure or an output depends on
     a node acceleration."""
     st = affine_structure(model)
-    if st is None:
-        return None
+    return None if st is None else horizon_structure_of(st, N, lo, hi)
+
+
+def horizon_structure_of(st: AffineStructure, N: int, lo, hi) -> HorizonStructure | None:
+    """:func:`horizon_structure` from one sample's :class:`~.reachability.AffineStructure` (any
+    linear inner loop, e.g. a hand-built second-order one); None when an output depends on a node
+    acceleration."""
     A, B, W, Mx, Ms, nz = st.A, st.B, st.W, st.Mx, st.Ms, st.nz
     nx, M = A.shape[0], len(W)
     K, nzv = N * M, 3 * N
@@ -172,10 +178,18 @@ def node_minima(w, mu, ylo, yhi, psi: float, g: float, grid: int = GRID) -> tupl
     best = np.full(K, np.inf)
     arg = np.zeros((K, 3))
     mag = np.zeros(K)
+    # the cell of a grid point: [−r, r] inside, one-sided at the box's edges (the points of the box
+    # nearest to an edge point lie on its inner side)
+    side = np.ones(grid)
+    lo_phi, hi_phi = -side.copy(), side.copy()
+    lo_phi[0], hi_phi[-1] = 0.0, 0.0
+    dlo_f, dhi_f = lo_phi[None, :, None] * r_phi[:, None, None], hi_phi[None, :, None] * r_phi[:, None, None]
+    dlo_t, dhi_t = lo_phi[None, None, :] * r_th[:, None, None], hi_phi[None, None, :] * r_th[:, None, None]
     for T in (ylo[:, 0], yhi[:, 0]):
         Tk = T[:, None, None]
         F = Tk * p - mphi * PH - mth * TH
-        lb = (F - np.abs(Tk * p_phi - mphi) * r_phi[:, None, None] - np.abs(Tk * p_th - mth) * r_th[:, None, None]
+        gf, gt = Tk * p_phi - mphi, Tk * p_th - mth
+        lb = (F + np.minimum(gf * dlo_f, gf * dhi_f) + np.minimum(gt * dlo_t, gt * dhi_t)
               - np.abs(T * wn)[:, None, None] * (r_phi ** 2 + r_th ** 2)[:, None, None])
         flat = lb.reshape(K, -1)
         j = flat.argmin(axis=1)
@@ -186,6 +200,24 @@ def node_minima(w, mu, ylo, yhi, psi: float, g: float, grid: int = GRID) -> tupl
         best = np.where(take, v, best)
         arg = np.where(take[:, None], np.stack([T, phi[np.arange(K), jf], th[np.arange(K), jt]], -1), arg)
     return best - g * wz, arg, mag + np.abs(g * wz)
+
+
+def lower_bound(hs: HorizonStructure, x0, h, mu, psi: float, g: float, box=None, grid: int = GRID):
+    """m(h, μ) of the module doc: a lower bound of hᵀx(N) over every plan with set-points in
+    ``box`` (default S) from x0.  Returns (m, Σ|terms| for the rounding allowance, the node
+    minimisers (K, 3))."""
+    x0 = np.asarray(x0, float)
+    zlo, zhi = (hs.lo, hs.hi) if box is None else box
+    ylo, yhi = hs.output_boxes(x0, box)
+    w = hs.Lam.transpose(0, 2, 1) @ h                       # (K, 3)
+    r = hs.Gam.T @ h + np.einsum("kij,ki->j", hs.L, mu)
+    lin = np.minimum(zlo * r, zhi * r)
+    nodes, arg, nmag = node_minima(w, mu, ylo, yhi, psi, g, grid)
+    free = float(h @ (hs.Phi @ x0))
+    cpl = np.einsum("ki,kij,j->k", mu, hs.Psi, x0)
+    m = free + float(cpl.sum()) + float(lin.sum()) + float(nodes.sum())
+    mag = abs(free) + float(np.abs(cpl).sum()) + float(np.abs(lin).sum()) + float(nmag.sum())
+    return m, mag, arg
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,25 +272,16 @@ class DualSeparation:
     def evaluate(self, x0, h, mu=None, box=None):
         """(gap net of the allowance, allowance, node minimisers (K, 3))."""
         hs = self.hs
-        zlo, zhi = (hs.lo, hs.hi) if box is None else box
         x0 = np.asarray(x0, float)
         h = np.asarray(h, float)
         mu = np.zeros((hs.K, 3)) if mu is None else np.asarray(mu, float).reshape(hs.K, 3)
         if h.shape != (hs.nz,) or not (np.all(np.isfinite(h)) and np.all(np.isfinite(mu))) or not np.any(h):
             return -np.inf, 0.0, None
-        ylo, yhi = hs.output_boxes(x0, box)
-        w = hs.Lam.transpose(0, 2, 1) @ h                       # (K, 3)
-        r = hs.Gam.T @ h + np.einsum("kij,ki->j", hs.L, mu)
-        lin = np.minimum(zlo * r, zhi * r)
-        nodes, arg, nmag = node_minima(w, mu, ylo, yhi, self.psi, self.g, self.grid)
-        free = float(h @ (hs.Phi @ x0))
-        cpl = np.einsum("ki,kij,j->k", mu, hs.Psi, x0)
+        m, mag, arg = lower_bound(hs, x0, h, mu, self.psi, self.g, box, self.grid)
         centre = float(h @ self.sep.center(x0))
         ball = math.sqrt(max(float(self.delta * h @ self.Pinv @ h), 0.0))
-        total = free + float(cpl.sum()) + float(lin.sum()) + float(nodes.sum()) - centre - ball
-        mag = (abs(free) + float(np.abs(cpl).sum()) + float(np.abs(lin).sum()) + float(nmag.sum()) + abs(centre)
-               + ball)
-        allowance = ALLOWANCE * mag
+        total = m - centre - ball
+        allowance = ALLOWANCE * (mag + abs(centre) + ball)
         return total - allowance, allowance, arg
 
     def certificate(self, x0, h, mu=None, box=None) -> "DualCertificate":
@@ -372,3 +395,27 @@ class DualSeparation:
                 rows.append(sample_rows(arg[:, None, :]))
                 rhs.append(np.zeros(K))
         return DualCertificate(False, best.gap, best.h, best.mu, self.N, best.allowance, lps=lps)
+
+
+class ProofCheck:
+    """Re-evaluates the infeasibility proofs of X_N tables for one problem, independently of the
+    search that found them: a direction h alone by the plain reachability bound
+    (:class:`~thrust_nmpc.nmpc.reachability.SeparationBound`), (h, μ) by the dual separation bound;
+    the bounds are built once per yaw."""
+
+    def __init__(self, problem):
+        self.problem = problem
+        self._plain: dict = {}
+        self._dual: dict = {}
+
+    def gap(self, x0, psi: float, h, mu=None) -> float:
+        """The proof's gap at x0 (> 0: x0 ∉ X_N is proved); -inf for a malformed proof."""
+        h = np.asarray(h, float)
+        if mu is None or (np.ndim(mu) == 0 and not np.isfinite(mu)):
+            b = self._plain.setdefault(psi, SeparationBound(self.problem, psi))
+            return b.gap(x0, h)
+        d = self._dual.setdefault(psi, DualSeparation(self.problem, psi))
+        mu = np.asarray(mu, float)
+        if mu.size != 3 * d.hs.K:
+            return -np.inf
+        return d.gap(x0, h, mu)
