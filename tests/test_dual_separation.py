@@ -237,3 +237,58 @@ def test_paper_model_has_a_direct_structure():
     hs = horizon_structure(pr.model, pr.N, pr.vehicle.u_lower, pr.vehicle.u_upper)
     assert hs is not None and not hs.Gam.any() and hs.K == pr.N
     np.testing.assert_array_equal(hs.L[0][:, :3], np.eye(3))
+
+
+# ---------------------------------------------------------------- bisection of the set-points
+def test_branch_and_bound_proves_the_band_next_to_the_boundary(flight):
+    """y = 0.24 m at rest: the dual separation alone cannot prove it, its bisection can; the tree
+    re-walks to a positive gap; no plan reaches X_f from many starts; a tampered tree (one leaf's
+    multipliers dropped, a leaf removed, a split moved outside its box) or the tree moved to a
+    feasible state (y = 0.2 m, with a verified plan) fails."""
+    from thrust_nmpc.nmpc.dual_separation import BranchProof, branch_and_bound, branch_gap
+    from thrust_nmpc.nmpc.lifted_phase1 import LiftedPhase1
+    pr, ds = flight.problem, flight.dual
+    x0 = _state(pr, 0.24, 0.0)
+    assert not ds.search(x0).proven
+    t = branch_and_bound(ds, x0, max_nodes=600)
+    assert t is not None and t.leaves > 1 and t.min_gap > 0 and "boxes" in t.explain()
+    tree = BranchProof.from_json(t.to_json()).tree
+    assert branch_gap(ds, x0, tree) > 0
+    lp = LiftedPhase1(ds.hs, ds.P, 0.0, pr.vehicle.g)
+    rng = np.random.default_rng(5)
+    for _ in range(8):
+        v, U = lp.solve(x0, ds.sep.center(x0), rng.uniform(pr.vehicle.u_lower, pr.vehicle.u_upper, (pr.N, 3)))
+        assert v > pr.delta and not verify_plan(pr, x0, 0.0, U)[0]
+    leaf = next(i for i, e in enumerate(tree) if e[0] == "l")
+    bad = [list(e) for e in tree]
+    bad[leaf] = ["l", bad[leaf][1], [0.0] * len(bad[leaf][2])]
+    assert not branch_gap(ds, x0, bad) > 0
+    assert branch_gap(ds, x0, tree[:leaf] + tree[leaf + 1:]) == -np.inf
+    split = next(i for i, e in enumerate(tree) if e[0] == "s")
+    moved = [list(e) for e in tree]
+    moved[split] = ["s", moved[split][1], 1e3]
+    assert branch_gap(ds, x0, moved) == -np.inf
+    x_f = _state(pr, 0.2, 0.0)
+    v, U = lp.solve(x_f, ds.sep.center(x_f), np.tile(pr.model.u_e, (pr.N, 1)))
+    assert verify_plan(pr, x_f, 0.0, U)[0]
+    assert not branch_gap(ds, x_f, tree) > 0
+    assert ProofCheck(pr).gap(x0, 0.0, None, tree=t.to_json()) > 0
+
+
+def test_lifted_phase1_jacobian_and_plans(flight):
+    from thrust_nmpc.nmpc.lifted_phase1 import LiftedPhase1
+    pr = flight.problem
+    ds = DualSeparation(pr, 0.3)                  # X_f's weight in state coordinates depends on ψ
+    lp = LiftedPhase1(ds.hs, ds.P, 0.3, pr.vehicle.g)
+    rng = np.random.default_rng(6)
+    x0 = _state(pr, 0.21, 0.1)
+    c = ds.sep.center(x0)
+    z = rng.uniform(ds.hs.lo, ds.hs.hi)
+    J = lp.jacobian(x0, c, z)
+    E = np.eye(z.size) * 1e-6
+    Jn = np.stack([(lp.residual(x0, c, z + e) - lp.residual(x0, c, z - e)) / 2e-6 for e in E], axis=1)
+    np.testing.assert_allclose(J, Jn, atol=1e-6 * np.abs(J).max())
+    # the value it reports is the model's own (re-simulated) terminal value
+    v, U = lp.solve(x0, c, np.tile(pr.model.u_e, (pr.N, 1)))
+    assert pr.vehicle.contains_input(U).all()
+    assert verify_plan(pr, x0, 0.3, U)[1] == pytest.approx(v, rel=1e-9)

@@ -44,7 +44,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.dynamics import acceleration_array
 from ..nmpc.problem import NMPCProblem, check_measurement
-from ..nmpc.dual_separation import DualSeparation, horizon_structure
+from ..nmpc.dual_separation import DualSeparation, branch_and_bound, horizon_structure
+from ..nmpc.lifted_phase1 import LiftedPhase1
 from ..nmpc.reachability import SeparationBound, affine_structure, infeasibility_certificate
 from ..nmpc.solver import NMPCSolver
 from ..nmpc.warmstart import cold_start, perturbed_start
@@ -133,7 +134,9 @@ class Feasibility:
     ``method``: ``plan`` (verified plan), ``proof`` (reachability bound), ``local-minimum`` or
     ``solver-failure`` (unknown); ``h``: the separating direction of a proof (else None);
     ``mu``: the multipliers (K, 3) of a dual separation proof
-    (:mod:`~thrust_nmpc.nmpc.dual_separation`), None for the plain reachability bound."""
+    (:mod:`~thrust_nmpc.nmpc.dual_separation`), None for the plain reachability bound; ``tree``:
+    the :class:`~thrust_nmpc.nmpc.dual_separation.BranchProof` of a proof by bisection of the
+    set-points (then h and mu are None)."""
 
     verdict: str
     reason: str
@@ -143,6 +146,7 @@ class Feasibility:
     method: str = ""
     h: np.ndarray | None = None
     mu: np.ndarray | None = None
+    tree: object | None = None
 
     @property
     def feasible(self) -> bool:
@@ -233,7 +237,7 @@ class FeasibilityOracle:
     what makes grid lines and bisections cheap.  Deterministic for a given sequence of states."""
 
     def __init__(self, problem: NMPCProblem, psi: float = 0.0, starts: int = 2, penalty: float = 1e4,
-                 fd_step: float = 1e-6, random_starts: int = 2):
+                 fd_step: float = 1e-6, random_starts: int = 2, branch_nodes: int = 400):
         if not problem.terminal:
             raise ParameterError("FeasibilityOracle applies to NMPC-t problems (u-NMPC is feasible everywhere)")
         _, psi = check_measurement(np.zeros(problem.nx), psi, problem.nx)
@@ -249,7 +253,9 @@ class FeasibilityOracle:
         # plain bound is already the exact support of its acceleration set)
         self.dual = (DualSeparation(problem, psi) if st is not None and not st.direct
                      and horizon_structure(problem.model, self.N, self.lo, self.hi) is not None else None)
-        self.random_starts = int(random_starts)
+        self.random_starts, self.branch_nodes = int(random_starts), int(branch_nodes)
+        self.lifted = (LiftedPhase1(self.dual.hs, self.dual.P, psi, veh.g)
+                       if self.dual is not None and problem.state_constraints is None else None)
         n = self.N * self.nu
         self._E = np.concatenate([np.zeros((1, n)), np.eye(n) * self.fd, -np.eye(n) * self.fd])
         self.reset()
@@ -290,7 +296,11 @@ class FeasibilityOracle:
 
     def _shoot(self, x0, U0) -> tuple[float, np.ndarray]:
         """Phase-1 by single shooting from U0; stops early once x(N)ᵀPx(N) <= δ/2 (so that the plan
-        handed to the next state has a margin)."""
+        handed to the next state has a margin).  On a model with a lifted prediction and no state
+        constraints: the bounded Gauss-Newton of :mod:`~thrust_nmpc.nmpc.lifted_phase1` (exact
+        Jacobian) instead."""
+        if self.lifted is not None:
+            return self.lifted.solve(x0, self.dual.sep.center(x0), U0)
         from scipy.optimize import minimize
         u0 = np.clip(np.asarray(U0, float), self.lo, self.hi).ravel()
         try:
@@ -326,14 +336,14 @@ class FeasibilityOracle:
         x0, _ = check_measurement(x0, self.psi, self.problem.nx)
         pr, delta, psi = self.problem, self.problem.delta, self.psi
 
-        def done(verdict, reason, margin, method, U=None, h=None, mu=None):
+        def done(verdict, reason, margin, method, U=None, h=None, mu=None, tree=None):
             if U is not None:
                 self._U = U
             if h is not None and mu is None:
                 self._h = h
             if mu is not None:
                 self._hmu = (h, mu)
-            return Feasibility(verdict, reason, float(margin), U, time.perf_counter() - t0, method, h, mu)
+            return Feasibility(verdict, reason, float(margin), U, time.perf_counter() - t0, method, h, mu, tree)
 
         def feasible(v, U, how):
             return done("feasible", f"plan verified by simulation{how}: x(N)ᵀPx(N) = {v:.6g} <= δ = {delta:.6g}",
@@ -341,6 +351,10 @@ class FeasibilityOracle:
 
         def proved(p, how):
             return done("infeasible", f"reachability bound{how}: gap {p[1]:.3g} > 0", p[1], "proof", h=p[0])
+
+        def tree_proved(t):
+            return done("infeasible", f"dual separation by bisection of the set-points: {t.leaves} boxes, smallest "
+                        f"gap {t.min_gap:.3g} > 0", t.min_gap, "proof-tree", tree=t)
 
         def dual_proved(c, how):
             return done("infeasible", f"dual separation bound{how}: gap {c.gap:.3g} > 0 (net of a rounding "
@@ -390,6 +404,10 @@ class FeasibilityOracle:
             if ok:
                 return feasible(vv, U, f" ({how})")
             best = min(best, v)
+        if self.dual is not None and self.branch_nodes > 0:    # 6. bisection of the set-points
+            t = branch_and_bound(self.dual, x0, self.branch_nodes, self._hmu if warm else None)
+            if t is not None:
+                return tree_proved(t)
         return done("unknown", f"phase-1 minimum found x(N)ᵀPx(N) = {best:.6g} > δ = {delta:.6g} from "
                     f"{len(guesses) + len(starts)} starts and no reachability proof (a local minimum, or a state "
                     "near the boundary of X_N)", delta - best, "local-minimum")

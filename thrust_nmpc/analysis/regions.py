@@ -180,7 +180,8 @@ def feasibility_line(problem: NMPCProblem, psi: float, points, starts: int = 2) 
                      "in_Xf": bool(terminal_values(problem, x, psi) <= problem.delta),
                      "plan": None if f.inputs is None else np.asarray(f.inputs, float).ravel().tolist(),
                      "h": None if f.h is None else np.asarray(f.h, float).tolist(),
-                     "mu": None if f.mu is None else np.asarray(f.mu, float).ravel().tolist()})
+                     "mu": None if f.mu is None else np.asarray(f.mu, float).ravel().tolist(),
+                     "proof": None if f.tree is None else f.tree.to_json()})
     return rows
 
 
@@ -567,9 +568,10 @@ def cross_check(table: pd.DataFrame, problem: NMPCProblem, grid: SliceGrid | Non
             U = np.asarray(row.plan, float).reshape(problem.N, problem.model.nu)
             out["feasible_verified"] += verify_plan(problem, X[i], psi, U)[0]
         elif v == "infeasible":
-            mu = getattr(row, "mu", None)
-            out["infeasible_proved"] += proofs.gap(X[i], psi, np.asarray(row.h, float),
-                                                   None if mu is None or np.ndim(mu) == 0 else mu) > 0
+            mu, tree = getattr(row, "mu", None), getattr(row, "proof", None)
+            out["infeasible_proved"] += proofs.gap(X[i], psi, None if tree else np.asarray(row.h, float),
+                                                   None if mu is None or np.ndim(mu) == 0 else mu,
+                                                   tree if isinstance(tree, str) and tree else None) > 0
     if grid is not None and out["unknown"]:
         ia, ib = (state_index(names, s) for s in grid.states)
         a, b = grid.axes()

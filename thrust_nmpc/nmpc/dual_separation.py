@@ -67,7 +67,8 @@ import numpy as np
 from ..model.dynamics import acceleration_array
 from .reachability import AffineStructure, SeparationBound, affine_structure
 
-__all__ = ["HorizonStructure", "horizon_structure", "horizon_structure_of", "lower_bound", "DualCertificate", "DualSeparation", "ProofCheck", "node_minima"]
+__all__ = ["HorizonStructure", "horizon_structure", "horizon_structure_of", "lower_bound", "DualCertificate",
+           "DualSeparation", "ProofCheck", "node_minima", "BranchProof", "branch_gap", "branch_and_bound"]
 
 #: angle grid of the rigorous node minima (per side)
 GRID = 33
@@ -408,8 +409,13 @@ class ProofCheck:
         self._plain: dict = {}
         self._dual: dict = {}
 
-    def gap(self, x0, psi: float, h, mu=None) -> float:
-        """The proof's gap at x0 (> 0: x0 ∉ X_N is proved); -inf for a malformed proof."""
+    def gap(self, x0, psi: float, h, mu=None, tree=None) -> float:
+        """The proof's gap at x0 (> 0: x0 ∉ X_N is proved); -inf for a malformed proof.  ``tree``:
+        a :class:`BranchProof` (or its JSON text), re-walked by :func:`branch_gap`."""
+        if tree is not None:
+            d = self._dual.setdefault(psi, DualSeparation(self.problem, psi))
+            t = BranchProof.from_json(tree).tree if isinstance(tree, str) else tree.tree
+            return branch_gap(d, x0, t)
         h = np.asarray(h, float)
         if mu is None or (np.ndim(mu) == 0 and not np.isfinite(mu)):
             b = self._plain.setdefault(psi, SeparationBound(self.problem, psi))
@@ -419,3 +425,121 @@ class ProofCheck:
         if mu.size != 3 * d.hs.K:
             return -np.inf
         return d.gap(x0, h, mu)
+
+
+# ---------------------------------------------------------------- branch and bound over the set-points
+def _round_sig(a, digits: int) -> list:
+    return [float(f"{v:.{digits}g}") for v in np.ravel(a)]
+
+
+@dataclass(frozen=True, eq=False)
+class BranchProof:
+    """A proof by bisection of the set-point box S (module doc of :func:`branch_and_bound`):
+    ``tree`` in depth-first preorder, each entry ``["s", j, m]`` (split z_j at m: the lower half
+    first) or ``["l", h, mu]`` (a leaf: the dual separation (h, μ) on that sub-box); ``min_gap``
+    the smallest leaf gap (net of its allowance); ``nodes`` the boxes examined."""
+
+    tree: list
+    min_gap: float
+    nodes: int
+
+    @property
+    def leaves(self) -> int:
+        return sum(1 for e in self.tree if e[0] == "l")
+
+    def to_json(self) -> str:
+        import json
+        return json.dumps(self.tree, separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: str) -> "BranchProof":
+        import json
+        return cls(json.loads(text), float("nan"), 0)
+
+    def explain(self) -> str:
+        return (f"no input sequence in U reaches X_f: the set-point box split into {self.leaves} boxes, each "
+                f"proved by a dual separation (smallest gap {self.min_gap:.3g} > 0)")
+
+
+def branch_gap(ds: "DualSeparation", x0, tree) -> float:
+    """Re-evaluate a :class:`BranchProof` tree at x0: the smallest leaf gap (> 0 proves x0 ∉ X_N:
+    the leaves partition S by construction of the walk); -inf for a malformed tree (an index or a
+    split point outside its box, leaves missing or left over)."""
+    hs = ds.hs
+    pos = 0
+    worst = np.inf
+
+    def walk(lo, hi):
+        nonlocal pos, worst
+        if pos >= len(tree):
+            raise ValueError("missing entries")
+        e = tree[pos]
+        pos += 1
+        if e[0] == "s":
+            j, m = int(e[1]), float(e[2])
+            if not (0 <= j < len(lo) and lo[j] < m < hi[j]):
+                raise ValueError("bad split")
+            a_hi, b_lo = hi.copy(), lo.copy()
+            a_hi[j], b_lo[j] = m, m
+            walk(lo, a_hi)
+            walk(b_lo, hi)
+        elif e[0] == "l":
+            h, mu = np.asarray(e[1], float), np.asarray(e[2], float)
+            if h.size != hs.nz or mu.size != 3 * hs.K:
+                raise ValueError("bad leaf")
+            worst = min(worst, ds.gap(x0, h, mu, (lo, hi)))
+        else:
+            raise ValueError("bad entry")
+
+    try:
+        walk(hs.lo.copy(), hs.hi.copy())
+    except (ValueError, TypeError, IndexError):
+        return -np.inf
+    return float(worst) if pos == len(tree) else -np.inf
+
+
+def branch_and_bound(ds: "DualSeparation", x0, max_nodes: int = 400, start=None, digits: int = 6) -> BranchProof | None:
+    """Prove x0 ∉ X_N by bisecting S = U^N until every box has a dual separation proof (None when
+    ``max_nodes`` boxes do not suffice).  Why it tightens: the relaxation replaces each node's
+    T·d(φ, θ) by its convex envelope over the output box, and that envelope's gap grows with the
+    product of the thrust and angle ranges; halving a set-point's range shrinks the boxes of the
+    nodes it drives.  The variable split is the one of largest relative width, thrust set-points
+    counted double (the thrust range is what lets a level attitude pretend to a lateral
+    acceleration in the envelope), at its midpoint; depth first, each box starting from its
+    parent's (h, μ).  A leaf's (h, μ) is stored rounded to ``digits`` significant digits when the
+    rounded pair still proves its box (any (h, μ) gives a valid bound), in full otherwise."""
+    hs = ds.hs
+    x0 = np.asarray(x0, float)
+    span = hs.hi - hs.lo
+    weight = np.ones_like(span)
+    weight[0::3] = 2.0
+    tree: list = []
+    nodes = 0
+    worst = np.inf
+
+    def prove(lo, hi, start):
+        nonlocal nodes, worst
+        nodes += 1
+        if nodes > max_nodes:
+            return False
+        c = ds.search(x0, starts=[start] if start is not None else (), box=(lo, hi), max_lps=15)
+        if c.proven:
+            h, mu = _round_sig(c.h, digits), _round_sig(c.mu, digits)
+            g = ds.gap(x0, np.array(h), np.array(mu), (lo, hi))
+            if not g > 0:
+                h, mu, g = c.h.tolist(), c.mu.ravel().tolist(), c.gap
+            tree.append(["l", h, mu])
+            worst = min(worst, g)
+            return True
+        j = int(np.argmax(weight * (hi - lo) / span))
+        m = 0.5 * (lo[j] + hi[j])
+        if not lo[j] < m < hi[j]:
+            return False
+        tree.append(["s", j, m])
+        a_hi, b_lo = hi.copy(), lo.copy()
+        a_hi[j], b_lo[j] = m, m
+        return prove(lo, a_hi, (c.h, c.mu)) and prove(b_lo, hi, (c.h, c.mu))
+
+    if not prove(hs.lo.copy(), hs.hi.copy(), start):
+        return None
+    return BranchProof(tree, float(worst), nodes)
