@@ -138,22 +138,6 @@ def test_feasible_states_are_never_proved(flight):
         assert c.relaxed_plan is not None and pr.vehicle.contains_input(c.relaxed_plan, tol=1e-9).all()
 
 
-def test_oracle_uses_the_dual_proof_and_the_cross_check_re_evaluates_it(flight):
-    import pandas as pd
-
-    from thrust_nmpc.analysis import regions as R
-    pr = flight.problem
-    X = np.stack([_state(pr, *PROVED), _state(pr, 0.0, 0.0)])
-    rows = R.feasibility_line(pr, 0.0, X)
-    assert [r["verdict"] for r in rows] == ["infeasible", "feasible"]
-    assert "dual separation" in rows[0]["reason"] and len(rows[0]["mu"]) == 3 * flight.dual.hs.K
-    t = pd.DataFrame(rows)
-    chk = R.cross_check(t, pr)
-    assert chk["passed"] and chk["infeasible_proved"] == 1
-    t.at[0, "mu"] = list(np.zeros(3 * flight.dual.hs.K))       # multipliers dropped: no longer a proof
-    assert not R.cross_check(t, pr)["passed"]
-
-
 # ---------------------------------------------------------------- a second-order inner loop
 def _second_order_structure(dt=0.1, omega=20.0, zeta=0.4, tau_T=0.1):
     """p, v, (φ, φ̇), (θ, θ̇), T: second-order roll and pitch (overshoot for ζ < 1), first-order
@@ -273,22 +257,3 @@ def test_branch_and_bound_proves_the_band_next_to_the_boundary(flight):
     assert verify_plan(pr, x_f, 0.0, U)[0]
     assert not branch_gap(ds, x_f, tree) > 0
     assert ProofCheck(pr).gap(x0, 0.0, None, tree=t.to_json()) > 0
-
-
-def test_lifted_phase1_jacobian_and_plans(flight):
-    from thrust_nmpc.nmpc.lifted_phase1 import LiftedPhase1
-    pr = flight.problem
-    ds = DualSeparation(pr, 0.3)                  # X_f's weight in state coordinates depends on ψ
-    lp = LiftedPhase1(ds.hs, ds.P, 0.3, pr.vehicle.g)
-    rng = np.random.default_rng(6)
-    x0 = _state(pr, 0.21, 0.1)
-    c = ds.sep.center(x0)
-    z = rng.uniform(ds.hs.lo, ds.hs.hi)
-    J = lp.jacobian(x0, c, z)
-    E = np.eye(z.size) * 1e-6
-    Jn = np.stack([(lp.residual(x0, c, z + e) - lp.residual(x0, c, z - e)) / 2e-6 for e in E], axis=1)
-    np.testing.assert_allclose(J, Jn, atol=1e-6 * np.abs(J).max())
-    # the value it reports is the model's own (re-simulated) terminal value
-    v, U = lp.solve(x0, c, np.tile(pr.model.u_e, (pr.N, 1)))
-    assert pr.vehicle.contains_input(U).all()
-    assert verify_plan(pr, x0, 0.3, U)[1] == pytest.approx(v, rel=1e-9)

@@ -55,3 +55,52 @@ def test_reachability_proof_never_contradicts_a_verified_plan(d1, y, z, vy, vz, 
         assert not cert.proven, (x, psi, cert.gap)
     if cert.proven:
         assert not (v <= d1.delta)
+
+
+# ---------------------------------------------------------------- the flight (inner-loop) model
+@pytest.fixture(scope="module")
+def flight():
+    from thrust_nmpc.io import scenario_path
+    return NMPCProblem(load_scenario(scenario_path("experiment-nmpc-t"))[0].design)
+
+
+def _flight_state(pr, y, vy):
+    x = pr.model.x_e.copy()
+    x[1], x[4] = y, vy
+    return x
+
+
+def test_flight_oracle_decides_with_the_dual_proofs_and_the_cross_check_re_evaluates_them(flight):
+    """Along v_y = 0: rest and y = 0.2 m feasible (re-simulated plans), y = 0.24 m proved by a
+    bisection tree, y = 0.36, v_y = −0.15 by one dual separation, y = 3 m by the plain bound; the
+    cross-check re-evaluates each proof (and fails once a proof is tampered with); IPOPT's phase 1
+    (the reference) finds no plan for the proved states."""
+    import pandas as pd
+
+    from thrust_nmpc.analysis import regions as R
+    pr = flight
+    X = np.stack([_flight_state(pr, *s) for s in [(0.0, 0.0), (0.2, 0.0), (0.24, 0.0), (0.36, -0.15), (3.0, 0.0)]])
+    rows = []
+    for x in X:                                  # independent states (no neighbour hints)
+        rows += R.feasibility_line(pr, 0.0, x[None])
+    assert [r["verdict"] for r in rows] == ["feasible", "feasible", "infeasible", "infeasible", "infeasible"]
+    assert rows[2]["status"] == "proof-tree" and rows[2]["proof"] and rows[2]["mu"] is None
+    assert "dual separation" in rows[3]["reason"] and rows[3]["proof"] is None and rows[3]["mu"]
+    assert rows[4]["mu"] is None and rows[4]["proof"] is None and "reachability bound" in rows[4]["reason"]
+    t = pd.DataFrame(rows)
+    chk = R.cross_check(t, pr)
+    assert chk["passed"] and chk["infeasible_proved"] == 3 and chk["feasible_verified"] == 2, str(chk)
+    for i in (2, 3):
+        v, _ = terminal_reachability(pr, X[i], 0.0, pr.N, starts=1)
+        assert v > pr.delta
+    bad = t.copy()
+    bad.at[3, "mu"] = list(np.zeros(len(rows[3]["mu"])))
+    assert R.cross_check(bad, pr)["infeasible_proved"] == 2
+    bad = t.copy()
+    bad.at[2, "proof"] = rows[2]["proof"].replace('"l"', '"x"', 1)
+    assert R.cross_check(bad, pr)["infeasible_proved"] == 2
+
+
+def test_flight_reference_classification_uses_the_dual_proof(flight):
+    f = classify_feasibility(flight, _flight_state(flight, 0.36, -0.15), starts=0)
+    assert f.verdict == "infeasible" and "dual separation" in f.reason and f.mu is not None

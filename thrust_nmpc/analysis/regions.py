@@ -569,9 +569,9 @@ def cross_check(table: pd.DataFrame, problem: NMPCProblem, grid: SliceGrid | Non
             out["feasible_verified"] += verify_plan(problem, X[i], psi, U)[0]
         elif v == "infeasible":
             mu, tree = getattr(row, "mu", None), getattr(row, "proof", None)
+            tree = tree if isinstance(tree, str) and tree else None          # (NaN in a table read back)
             out["infeasible_proved"] += proofs.gap(X[i], psi, None if tree else np.asarray(row.h, float),
-                                                   None if mu is None or np.ndim(mu) == 0 else mu,
-                                                   tree if isinstance(tree, str) and tree else None) > 0
+                                                   None if mu is None or np.ndim(mu) == 0 else mu, tree) > 0
     if grid is not None and out["unknown"]:
         ia, ib = (state_index(names, s) for s in grid.states)
         a, b = grid.axes()
