@@ -257,3 +257,23 @@ def test_branch_and_bound_proves_the_band_next_to_the_boundary(flight):
     assert verify_plan(pr, x_f, 0.0, U)[0]
     assert not branch_gap(ds, x_f, tree) > 0
     assert ProofCheck(pr).gap(x0, 0.0, None, tree=t.to_json()) > 0
+
+
+def test_plain_bound_output_box_is_inside_the_first_order_hull(flight):
+    """For first-order lags the union of the exact output boxes lies in hull(y(0), k·U) (the box
+    the plain bound was derived with; tighter, as a lag never quite reaches k·s in N steps) and
+    contains every output of a plan."""
+    pr = flight.problem
+    b = SeparationBound(pr, 0.0)
+    x0 = pr.model.x_e.copy()
+    x0[6], x0[7], x0[8] = 0.3, -0.05, 25.0
+    lo, hi = b.output_box(x0)
+    k, veh = pr.model.loop.gains, pr.vehicle
+    h_lo = np.minimum(k * veh.u_lower, x0[[8, 6, 7]])
+    h_hi = np.maximum(k * veh.u_upper, x0[[8, 6, 7]])
+    assert np.all(lo >= h_lo - 1e-9) and np.all(hi <= h_hi + 1e-9)      # (the boxes are padded by 1e-12 relative)
+    np.testing.assert_allclose(hi[:2], [25.0, 0.3], atol=1e-9)
+    hs = flight.dual.hs
+    Z = np.where(np.random.default_rng(7).random((200, hs.lo.size)) < 0.5, hs.lo, hs.hi)
+    Y = np.stack([hs.outputs(x0, z) for z in Z])
+    assert np.all(Y >= lo - 1e-12) and np.all(Y <= hi + 1e-12)

@@ -11,7 +11,8 @@ NMPC-t by recursive feasibility), telling "infeasible" from "the solver failed".
   constraint active, and IPOPT then needs hundreds of iterations);
 * :func:`classify_feasibility` — ``feasible`` (a plan re-simulated with the model: inputs in U,
   x(N) ∈ X_f), ``infeasible`` (proved by the reachability bound of
-  :mod:`thrust_nmpc.nmpc.reachability`, no solver involved), or ``unknown`` (the phase-1 minimum
+  :mod:`thrust_nmpc.nmpc.reachability`, or on an inner-loop model by the dual separation of
+  :mod:`thrust_nmpc.nmpc.dual_separation`; no NLP solver involved), or ``unknown`` (the phase-1 minimum
   found is above δ but it is a local minimum of a non-convex problem, or the solver failed): the
   reason says which;
 * :class:`FeasibilityOracle` — the same verdicts, fast enough for campaigns (a 101 × 101 slice of
@@ -25,6 +26,14 @@ NMPC-t by recursive feasibility), telling "infeasible" from "the solver failed".
   (model (1) and the inner-loop-aware model), tried first with the direction that proved the
   previous state, then with the normal of X_f at x(N) of the phase-1 minimiser, then by a short
   search from the starts of :func:`~thrust_nmpc.nmpc.reachability.infeasibility_certificate`.
+  On a model with an inner loop (outputs that are not the inputs themselves) three more steps:
+  the **dual separation** of :mod:`thrust_nmpc.nmpc.dual_separation` (the neighbour's (h, μ)
+  first, then its LP search), which keeps the coupling between set-points, lag states and node
+  accelerations; the phase-1 search from more starts (the dual relaxation's plan, seeded
+  bang-bang and uniform plans), by the exact-Jacobian Gauss-Newton of
+  :mod:`thrust_nmpc.nmpc.lifted_phase1` when there are no state constraints; last, the
+  **bisection** of the set-point box until every box has a dual separation proof
+  (:func:`~thrust_nmpc.nmpc.dual_separation.branch_and_bound`, ``branch_nodes`` boxes at most).
   What is proved and what is not is the same as for :func:`classify_feasibility`.
 
 X_f and the terminal cost are measured by the prediction model's deviation e_x

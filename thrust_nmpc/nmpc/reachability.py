@@ -21,7 +21,9 @@ accelerations a_ψ(y_n) at its quadrature nodes,
     x⁺ = A x + B s + Σ_n W_n a_ψ(y_n),     y_n = (T, φ, θ)(t_n) = Mx_n x + Ms_n s,
 
 and every inner-loop output y_n is a convex combination of the lag states of x0 and of k·s
-(first-order lags, s ∈ U), so it lies in the box Y = hull(y(0), k·U).  Relaxing each set-point s_i
+(first-order lags, s ∈ U), so it lies in the box Y = hull(y(0), k·U) (computed as the union of
+the exact interval boxes of the outputs over the horizon, :meth:`SeparationBound.output_box`,
+which equals it for first-order lags and stays valid for responses that overshoot).  Relaxing each set-point s_i
 to U and each node acceleration to 𝒜_ψ(Y) independently gives a convex superset of the reachable
 x(N), and the same separation proves infeasibility:
 
@@ -33,6 +35,8 @@ from the target x_s(d0) of x0's bias in the yaw frame (e = D_ψ(x − x_s), D_ψ
 (p, v) pairs), so h acts on the steered states only and max_{X_f} hᵀx = hᵀx_s +
 sqrt(δ hᵀ(D_ψᵀ P D_ψ)⁻¹h).  The relaxation forgets that a node's acceleration and the set-points
 are tied, so the bound is weaker than for model (1) near the boundary of X_N; it stays a proof.
+:mod:`.dual_separation` keeps that coupling (Lagrange multipliers of y_n = Mx_n x + Ms_n s over
+the unrolled horizon) and bisects the set-point box where even that is not enough.
 
 :func:`infeasibility_certificate` searches h from the direction of P·(A^N x0 − x_s) and the
 coordinate directions, refined by Nelder-Mead on the sphere.  A non-positive gap proves nothing.
@@ -200,6 +204,7 @@ class SeparationBound:
         self.Pinv = np.linalg.inv(self.P)
         self._grids: dict = {}
         self.grid = int(grid)
+        self._hs = None
 
     # ------------------------------------------------------------------ pieces
     def center(self, x0) -> np.ndarray:
@@ -209,12 +214,18 @@ class SeparationBound:
         return np.asarray(x_s, float)[:self.nz]
 
     def output_box(self, x0) -> tuple[np.ndarray, np.ndarray]:
-        """The box Y of the inner-loop outputs (T, φ, θ) reachable from x0 (module doc)."""
-        lo, hi = self.st.gains * self.lo, self.st.gains * self.hi
-        for ch, j in enumerate(self.st.lag_index):
-            if j >= 0:
-                lo[ch], hi[ch] = min(lo[ch], x0[j]), max(hi[ch], x0[j])
-        return lo, hi
+        """The box Y of the inner-loop outputs (T, φ, θ) reachable from x0: the union over the
+        horizon's nodes of the exact interval boxes of the outputs' affine maps of (x0, s_0..s_{N−1})
+        (:meth:`~.dual_separation.HorizonStructure.output_boxes`).  For first-order lags it is
+        hull(y(0), k·U) (module doc); it stays valid when a response overshoots (second-order
+        channels, impulse responses of either sign)."""
+        if self._hs is None:
+            from .dual_separation import horizon_structure_of
+            self._hs = horizon_structure_of(self.st, self.N, self.lo, self.hi)
+            if self._hs is None:
+                raise ValueError("the prediction model's outputs depend on its accelerations: no output box")
+        ylo, yhi = self._hs.output_boxes(np.asarray(x0, float))
+        return ylo.min(axis=0), yhi.max(axis=0)
 
     def _directions(self, lo, hi):
         key = tuple(np.round(np.r_[lo[1:], hi[1:]], 12))
