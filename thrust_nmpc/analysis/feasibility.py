@@ -246,7 +246,7 @@ class FeasibilityOracle:
     what makes grid lines and bisections cheap.  Deterministic for a given sequence of states."""
 
     def __init__(self, problem: NMPCProblem, psi: float = 0.0, starts: int = 2, penalty: float = 1e4,
-                 fd_step: float = 1e-6, random_starts: int = 2, branch_nodes: int = 400):
+                 fd_step: float = 1e-6, random_starts: int = 2, branch_nodes: int = 200):
         if not problem.terminal:
             raise ParameterError("FeasibilityOracle applies to NMPC-t problems (u-NMPC is feasible everywhere)")
         _, psi = check_measurement(np.zeros(problem.nx), psi, problem.nx)
@@ -274,6 +274,7 @@ class FeasibilityOracle:
         self._U = None
         self._h = None
         self._hmu = None
+        self._tree = None
 
     # ------------------------------------------------------------------ phase 1 by single shooting
     def _values(self, x0, Ub: np.ndarray) -> np.ndarray:
@@ -352,6 +353,8 @@ class FeasibilityOracle:
                 self._h = h
             if mu is not None:
                 self._hmu = (h, mu)
+            if tree is not None:
+                self._tree = tree
             return Feasibility(verdict, reason, float(margin), U, time.perf_counter() - t0, method, h, mu, tree)
 
         def feasible(v, U, how):
@@ -377,6 +380,10 @@ class FeasibilityOracle:
             c = self.dual.certificate(x0, *self._hmu)
             if c.proven:
                 return dual_proved(c, " (multipliers of a neighbouring state)")
+        if warm and self.dual is not None and self._tree is not None:   # the neighbour's tree, followed
+            t = branch_and_bound(self.dual, x0, self._tree.leaves + 20, hint=self._tree)
+            if t is not None:
+                return tree_proved(t)
         if warm and self._U is not None:                      # 2. the neighbour's plan as it is
             ok, v, _ = verify_plan(pr, x0, psi, self._U)
             if ok:
@@ -391,7 +398,8 @@ class FeasibilityOracle:
             if v < best:
                 best, best_U = v, U
         h0 = self._h_from(x0, best_U)
-        p = self._prove(x0, [h0, self._h if warm else None], search=True)   # 4. a proof, searched
+        # 4. a proof, searched (on an inner-loop model the dual search below supersedes the plain one's)
+        p = self._prove(x0, [h0, self._h if warm else None], search=self.dual is None)
         if p is not None:
             return proved(p, "")
         relaxed = None
@@ -414,7 +422,8 @@ class FeasibilityOracle:
                 return feasible(vv, U, f" ({how})")
             best = min(best, v)
         if self.dual is not None and self.branch_nodes > 0:    # 6. bisection of the set-points
-            t = branch_and_bound(self.dual, x0, self.branch_nodes, self._hmu if warm else None)
+            t = branch_and_bound(self.dual, x0, self.branch_nodes, self._hmu if warm else None,
+                                 hint=self._tree if warm else None)
             if t is not None:
                 return tree_proved(t)
         return done("unknown", f"phase-1 minimum found x(N)ᵀPx(N) = {best:.6g} > δ = {delta:.6g} from "

@@ -498,7 +498,26 @@ def branch_gap(ds: "DualSeparation", x0, tree) -> float:
     return float(worst) if pos == len(tree) else -np.inf
 
 
-def branch_and_bound(ds: "DualSeparation", x0, max_nodes: int = 400, start=None, digits: int = 6) -> BranchProof | None:
+def _nested(tree):
+    """The preorder list of a :class:`BranchProof` as nested tuples (None when malformed)."""
+    pos = 0
+
+    def parse():
+        nonlocal pos
+        e = tree[pos]
+        pos += 1
+        if e[0] == "s":
+            return ("s", int(e[1]), float(e[2]), parse(), parse())
+        return ("l", np.asarray(e[1], float), np.asarray(e[2], float))
+    try:
+        out = parse()
+    except (IndexError, TypeError, ValueError, RecursionError):
+        return None
+    return out if pos == len(tree) else None
+
+
+def branch_and_bound(ds: "DualSeparation", x0, max_nodes: int = 200, start=None, digits: int = 6,
+                     hint: "BranchProof | None" = None, max_lps: int = 8) -> BranchProof | None:
     """Prove x0 ∉ X_N by bisecting S = U^N until every box has a dual separation proof (None when
     ``max_nodes`` boxes do not suffice).  Why it tightens: the relaxation replaces each node's
     T·d(φ, θ) by its convex envelope over the output box, and that envelope's gap grows with the
@@ -507,7 +526,10 @@ def branch_and_bound(ds: "DualSeparation", x0, max_nodes: int = 400, start=None,
     counted double (the thrust range is what lets a level attitude pretend to a lateral
     acceleration in the envelope), at its midpoint; depth first, each box starting from its
     parent's (h, μ).  A leaf's (h, μ) is stored rounded to ``digits`` significant digits when the
-    rounded pair still proves its box (any (h, μ) gives a valid bound), in full otherwise."""
+    rounded pair still proves its box (any (h, μ) gives a valid bound), in full otherwise.
+    ``hint``: the tree of a neighbouring state, followed first (its splits, its leaves' (h, μ)
+    tried as they are, then as starts), so that a grid line's band costs a few evaluations per
+    state; ``max_lps`` LPs per box."""
     hs = ds.hs
     x0 = np.asarray(x0, float)
     span = hs.hi - hs.lo
@@ -517,20 +539,44 @@ def branch_and_bound(ds: "DualSeparation", x0, max_nodes: int = 400, start=None,
     nodes = 0
     worst = np.inf
 
+    def leaf(c, lo, hi):
+        nonlocal worst
+        h, mu = _round_sig(c.h, digits), _round_sig(c.mu, digits)
+        g = ds.gap(x0, np.array(h), np.array(mu), (lo, hi))
+        if not g > 0:
+            h, mu, g = c.h.tolist(), c.mu.ravel().tolist(), c.gap
+        tree.append(["l", h, mu])
+        worst = min(worst, g)
+        return True
+
+    def follow(lo, hi, node, start):
+        """Follow the hint's subtree ``node`` on the box (lo, hi)."""
+        nonlocal nodes
+        if node is None:
+            return prove(lo, hi, start)
+        if node[0] == "l":
+            nodes += 1
+            c = ds.certificate(x0, node[1], node[2], (lo, hi)) if node[2].size == 3 * hs.K else None
+            if c is not None and c.proven:
+                return leaf(c, lo, hi)
+            nodes -= 1
+            return prove(lo, hi, (node[1], node[2]))
+        _, j, m, left, right = node
+        if not (0 <= j < len(lo) and lo[j] < m < hi[j]):
+            return prove(lo, hi, start)
+        tree.append(["s", j, m])
+        a_hi, b_lo = hi.copy(), lo.copy()
+        a_hi[j], b_lo[j] = m, m
+        return follow(lo, a_hi, left, start) and follow(b_lo, hi, right, start)
+
     def prove(lo, hi, start):
-        nonlocal nodes, worst
+        nonlocal nodes
         nodes += 1
         if nodes > max_nodes:
             return False
-        c = ds.search(x0, starts=[start] if start is not None else (), box=(lo, hi), max_lps=15)
+        c = ds.search(x0, starts=[start] if start is not None else (), box=(lo, hi), max_lps=max_lps)
         if c.proven:
-            h, mu = _round_sig(c.h, digits), _round_sig(c.mu, digits)
-            g = ds.gap(x0, np.array(h), np.array(mu), (lo, hi))
-            if not g > 0:
-                h, mu, g = c.h.tolist(), c.mu.ravel().tolist(), c.gap
-            tree.append(["l", h, mu])
-            worst = min(worst, g)
-            return True
+            return leaf(c, lo, hi)
         j = int(np.argmax(weight * (hi - lo) / span))
         m = 0.5 * (lo[j] + hi[j])
         if not lo[j] < m < hi[j]:
@@ -540,6 +586,7 @@ def branch_and_bound(ds: "DualSeparation", x0, max_nodes: int = 400, start=None,
         a_hi[j], b_lo[j] = m, m
         return prove(lo, a_hi, (c.h, c.mu)) and prove(b_lo, hi, (c.h, c.mu))
 
-    if not prove(hs.lo.copy(), hs.hi.copy(), start):
+    root = _nested(hint.tree) if hint is not None else None
+    if not follow(hs.lo.copy(), hs.hi.copy(), root, start):
         return None
     return BranchProof(tree, float(worst), nodes)
