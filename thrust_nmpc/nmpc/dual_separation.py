@@ -55,6 +55,13 @@ at first, then the minimisers the rigorous evaluation finds: column generation),
 tangent cuts u_lᵀCh <= 1 (first the faces of a box around it, then at each iterate).  The LP only
 proposes (h, μ); the proof is the rigorous evaluation above.  An LP optimum <= 1 shows that the
 sampled relaxation — hence the rigorous bound — cannot prove this state: the search stops there.
+
+**Bisection** (:func:`branch_and_bound`).  The envelope of a node's T·d(φ, θ) over a box whose
+thrust range is [0, 2g] lets a level attitude pass for a tilted one (mixing (2g, −ε) with (0, ε)
+gives a lateral acceleration at φ = 0 and T = g), which is exactly what the inner loop's lag
+forbids.  Splitting S into sub-boxes shrinks the output boxes and with them that gap; the same
+bound with z restricted to a sub-box proves that no plan *in it* reaches X_f, and proofs of the
+boxes of a partition of S prove x0 ∉ X_N (:class:`BranchProof`, re-walked by :func:`branch_gap`).
 """
 
 from __future__ import annotations
