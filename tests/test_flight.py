@@ -140,37 +140,125 @@ def test_pyomo_model_is_the_numpy_model(designs):
 
 # ---------------------------------------------------------------- the certificate
 def test_flight_certificates(designs):
-    """Numbers of the packaged flight designs (docs/flight-certificates.md) and their audit."""
+    """The packaged flight designs (whatever their tuning): certified, δ within the input level, the
+    directional remainder bound no worse than the componentwise one, the audit passes; without the
+    bias range the linear margin is exactly κ − 1."""
     dt = designs["experiment-nmpc-t"].design
     du = designs["experiment-u-nmpc"].design
-    assert dt.binding == "remainder" and 5e-4 < dt.delta < 1e-3 and dt.delta < dt.delta_input
-    assert dt.excess < 0 and dt.linear.vertices == 256 and dt.linear.mu == pytest.approx(0.4989, abs=1e-3)
-    assert du.N_min == 24 and du.alpha > 0 and du.gammas[0] == 1.0
-    assert du.horizon_certified and not dt.horizon_certified        # NMPC-t needs none: its X_f does it
     for d in (dt, du):
+        assert d.excess <= -1e-9 and 0 < d.delta <= d.delta_input and 0 < d.linear.mu <= d.spec.kappa - 1 + 1e-9
+        assert d.remainder.cross_term(d.linear.g) <= d.remainder.gamma @ d.linear.g
         rep = audit_flight_design(d, n_states=300, n_psi=3, n_bias=3)
-        assert rep.passed, rep.to_dict()
-    # without the bias range the linear margin is exactly κ − 1
+        assert rep.passed and "cross_bound" in {c.name for c in rep.checks}, rep.to_dict()
+    assert du.alpha > 0 and du.gammas[0] == 1.0 and du.horizon_certified and not dt.horizon_certified
     nominal = certify_flight(dt.spec.replace(offset_free=False))
     assert nominal.linear.mu == pytest.approx(dt.spec.kappa - 1, rel=1e-9) and nominal.delta > dt.delta
 
 
+def _reference_nmpc_t(**changes):
+    """The flight NMPC-t of docs/flight-certificates.md §4, written out (independent of the packaged
+    files, which are tuned elsewhere): first-order lags 0.13/0.13/0.1 s, κ = 2, ‖d‖ <= 0.35."""
+    from thrust_nmpc.model.vehicle import Vehicle
+    spec = FlightSpec("nmpc-t", Vehicle(), InnerLoop(tau_roll=0.13, tau_pitch=0.13, tau_thrust=0.1),
+                      [10, 10, 10, 1, 1, 1, 0.1, 0.1, 0.01], 0.1, 8, kappa=2.0, disturbance_bound=0.35,
+                      name="reference NMPC-t")
+    return certify_flight(spec.replace(**changes) if changes else spec)
+
+
+def test_reference_nmpc_t_proves_half_the_input_level():
+    """The directional remainder bound proves at least half of the input-limited level (the
+    componentwise bound alone: 15 %), and the proved decrease bound holds at the level."""
+    d = _reference_nmpc_t()
+    assert d.binding == "remainder" and d.delta >= 0.5 * d.delta_input
+    assert d.linear.mu == pytest.approx(0.6188, abs=1e-3) and d.excess <= -1e-9
+    from dataclasses import replace
+    from thrust_nmpc.certificates import flight as F
+    plain = replace(d.linear, a0=None)                        # the componentwise bound only
+    assert F.decrease_excess(d.delta, d.structure, d.K, d.P_state, d.Q_star, d.steady_box, plain) > 0
+    assert F.decrease_excess(d.delta, d.structure, d.K, d.P_state, d.Q_star, d.steady_box, d.linear) <= -1e-9
+
+
 def test_remainder_bound_dominates_the_sampled_remainder(designs):
-    """|φ₂,i(e)| <= ½ γ_i ℓ(e, Ke) at sampled states of X_f at hover (the proof's componentwise bound)."""
+    """At hover and sampled states of X_f (then locally maximised): |φ₂,i(e)| <= ½ γ_i ℓ(e, Ke)
+    componentwise, and the cross term |2φ₂ᵀPA_K e| <= √δ · cross · ℓ — and the samples come within
+    a factor 5 of that bound, so a bound 5× too small would be caught."""
+    from scipy.optimize import minimize
     from thrust_nmpc.certificates.ellipsoid import Ellipsoid
     d = designs["experiment-nmpc-t"].design
     S, K, P = d.structure, d.K, d.P_state
-    rem = remainder_bound(d.delta, S, K, P, d.Q_star, steady_state_box(d.spec.vehicle, 0.0))
-    e = Ellipsoid(P, d.delta).sample_boundary(2000, np.random.default_rng(0))
-    loop, lay = d.spec.loop, Layout(thrust=True)
-    disc = Discretisation.of(loop, 0.1, lay)
-    ze = target_state(None, 0.0, loop, lay, 9.81)
-    z = ze + e
-    s = np.array([9.81, 0, 0]) + e @ K.T
-    phi = step_array(z, s, 0.0, loop, lay, disc, 9.81) - ze - e @ (S.A + S.B @ K).T
-    ell = np.einsum("ni,ij,nj->n", e, d.Q_star, e)
+    rem = remainder_bound(d.delta, S, K, P, d.Q_star, steady_state_box(d.spec.vehicle, 0.0), d.linear)
+    lay = d.spec.layout
+    lay0 = Layout(thrust=lay.thrust, rates=lay.rates, setpoint=lay.setpoint)
+    loop = d.spec.loop
+    disc = Discretisation.of(loop, 0.1, lay0)
+    ze = target_state(None, 0.0, loop, lay0, 9.81)
+    A_K = S.A + S.B @ K
+
+    def phi_ell(e):
+        s = np.array([9.81, 0, 0]) / loop.gains + e @ K.T
+        phi = step_array(ze + e, s, 0.0, loop, lay0, disc, 9.81) - ze - e @ A_K.T
+        return phi, np.einsum("ni,ij,nj->n", e, d.Q_star, e)
+
+    def cross(e):
+        phi, ell = phi_ell(np.atleast_2d(e))
+        return np.abs(2 * np.einsum("ni,ij,nj->n", phi, P, np.atleast_2d(e) @ A_K.T)) / (np.sqrt(d.delta) * ell)
+
+    e = Ellipsoid(P, d.delta).sample_boundary(3000, np.random.default_rng(0))
+    phi, ell = phi_ell(e)
     assert np.all(np.abs(phi[:, :6]) <= 0.5 * rem.gamma * ell[:, None] + 1e-15)
     assert np.abs(phi[:, 6:]).max() < 1e-14          # the lags are exact: no remainder there
+    c = cross(e)
+    on_sphere = lambda v: v / np.sqrt(v @ P @ v) * np.sqrt(d.delta)  # noqa: E731
+    best = max(-minimize(lambda v: -cross(on_sphere(v))[0], e[k], method="Nelder-Mead",
+                         options={"maxiter": 1500}).fun for k in np.argsort(c)[-3:])
+    assert c.max() <= best <= rem.cross and best >= rem.cross / 5
+
+
+def test_directional_constant_bounds_the_supremum():
+    """C >= sup over ‖v‖_P = 1 of |aᵀv| vᵀM̃v / vᵀQ*v (sampled, then locally maximised), on random
+    instances and on a decoupled one (a in one block, M̃ in the other: the product of the maxima is
+    far above the supremum, the S-procedure bound is not); λ = 0 alone is the product bound."""
+    from scipy.optimize import minimize
+    from thrust_nmpc.certificates.flight import directional_constant
+    rng = np.random.default_rng(4)
+
+    def sup(a, Mt, P, Q):
+        f = lambda v: -abs(a @ v) * (v @ Mt @ v) / (v @ Q @ v) / np.sqrt(v @ P @ v)  # noqa: E731  (degree 0)
+        V = rng.normal(size=(4000, len(a)))
+        vals = np.array([-f(v) for v in V])
+        return max(-minimize(f, V[k], method="Nelder-Mead", options={"maxiter": 4000}).fun
+                   for k in np.argsort(vals)[-4:])
+
+    for n in (4, 6):
+        for _ in range(3):
+            X, Y, Z = (rng.normal(size=(n, n)) for _ in range(3))
+            P, Q, Mt = X @ X.T + 0.3 * np.eye(n), Y @ Y.T + 0.3 * np.eye(n), Z[:2].T @ Z[:2]
+            a = rng.normal(size=n)
+            C = directional_constant(a, Mt, P, Q)
+            product = np.sqrt(a @ np.linalg.solve(P, a)) * np.linalg.eigvalsh(np.linalg.solve(np.linalg.cholesky(Q), np.linalg.solve(np.linalg.cholesky(Q), Mt).T))[-1]
+            s = sup(a, Mt, P, Q)
+            assert s <= C * (1 + 1e-6) and C <= product * (1 + 1e-6)
+    P = Q = np.eye(4)
+    a = np.array([1.0, 0, 0, 0])
+    Mt = np.diag([0.0, 0, 1.0, 1.0])
+    C, s = directional_constant(a, Mt, P, Q), sup(a, Mt, P, Q)
+    assert s == pytest.approx(2 / 3 ** 1.5, rel=1e-3)         # max t (1 − t²) at t = 1/√3
+    assert s <= C <= 0.5                                       # the product bound is 1
+
+
+def test_hessian_intervals_contain_the_second_derivatives():
+    """Every second derivative of a_0 (3) at sampled points of the box lies in its interval."""
+    from thrust_nmpc.certificates.flight import hessian_intervals
+    box = (9.0, 10.6, 0.15, 0.12)
+    lo, hi = hessian_intervals(box)
+    rng = np.random.default_rng(2)
+    h = 1e-4
+    for y in np.c_[rng.uniform(box[0], box[1], 300), rng.uniform(-box[2], box[2], 300), rng.uniform(-box[3], box[3], 300)]:
+        a = lambda z: np.array(acceleration(*z, 0.0, 9.81))  # noqa: E731
+        H = np.array([[(a(y + h * (ei + ej)) - a(y + h * (ei - ej)) - a(y - h * (ei - ej)) + a(y - h * (ei + ej))) / (4 * h * h)
+                       for ej in np.eye(3)] for ei in np.eye(3)])      # (3, 3, comp)
+        H = np.moveaxis(H, 2, 0)
+        assert np.all(H >= lo - 1e-5) and np.all(H <= hi + 1e-5)
 
 
 def test_jacobian_intervals_contain_the_biased_jacobians():

@@ -211,14 +211,22 @@ class FlightSpec:
 
 @dataclass(frozen=True, eq=False)
 class RemainderBound:
-    """The proved componentwise bound |φ₂,i(e)| <= ½ γ_i ℓ(e, Ke) of the second-order remainder on
-    X_f at the level ``delta`` (module doc, point 3 (ii); :func:`remainder_bound`), Γ₂ the bound of
-    φ₂ᵀPφ₂ / ℓ², ``box`` the inner-loop outputs covered: (T_min, T_max, |φ| max, |θ| max)."""
+    """The proved bounds of the second-order remainder φ₂ on X_f at the level ``delta`` (module doc,
+    point 3 (ii); :func:`remainder_bound`): componentwise |φ₂,i(e)| <= ½ γ_i ℓ(e, Ke); Γ₂ the bound
+    of φ₂ᵀPφ₂ / ℓ²; ``cross`` the directional bound of |2φ₂ᵀPA_E e| / (√δ ℓ) (nan: not computed);
+    ``box`` the inner-loop outputs covered: (T_min, T_max, |φ| max, |θ| max)."""
 
     delta: float
     gamma: np.ndarray
     Gamma2: float
     box: tuple[float, float, float, float]
+    cross: float = float("nan")
+
+    def cross_term(self, g: np.ndarray) -> float:
+        """The bound of |2φ₂ᵀPA_E e| / (√δ ℓ) used in the decrease: the better of the componentwise
+        product γ·g and the directional ``cross``."""
+        prod = float(self.gamma @ g)
+        return prod if not math.isfinite(self.cross) else min(prod, self.cross)
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,6 +323,10 @@ class FlightDesign:
                 "K": self.K.tolist(), "P": self.P_state.tolist(), "P_source": self.P_source,
                 "delta": self.delta, "delta_input": self.delta_input, "delta_remainder": self.delta_remainder,
                 "binding": self.binding, "decrease_excess": self.excess,
+                "delta_over_input": self.delta / self.delta_input,
+                "remainder_cross": self.remainder.cross_term(self.linear.g),
+                "remainder_componentwise": float(self.remainder.gamma @ self.linear.g),
+                "remainder_Gamma2": self.remainder.Gamma2,
                 "mu": self.linear.mu, "q": self.q, "rho": self.rho, "lqr_residual": self.lqr_residual,
                 "steady_box": list(self.steady_box), "remainder_box": list(self.remainder.box),
                 "N_min": self.N_min, "alpha": self.alpha, "sublevel": self.sublevel,
@@ -486,25 +498,72 @@ class LinearMargin:
     Both are convex in E, so their vertex maxima bound the whole set.  Two enclosures are used,
     and each number is the better of the two bounds: the entrywise box
     (:func:`jacobian_change_intervals`) and the image of the ball of biases with a remainder box
-    (:func:`jacobian_change_enclosure`).  At d = 0, μ = κ − 1 exactly."""
+    (:func:`jacobian_change_enclosure`).  At d = 0, μ = κ − 1 exactly.
+
+    Per node n and component i of a_0, the remainder's multiplier in the decrease is the linear form
+    e ↦ a_{n,i,E}ᵀe, a_{n,i,E} = 2 A_Eᵀ P (c_n E_{p,i} + b_n E_{v,i}) (:func:`node_directions`):
+    ``a0`` (M, 3, nz) is it at E = 0 (d = 0), ``a_radius`` (M, 3) bounds ‖a_{n,i,E} − a0‖_{P⁻¹} and
+    ``g_node`` (M, 3) bounds ‖a_{n,i,E}‖_{P⁻¹} over the enclosure (convex in E: vertex maxima, the
+    better enclosure of the two)."""
 
     mu: float
     g: np.ndarray
     vertices: int
+    a0: np.ndarray | None = None
+    a_radius: np.ndarray | None = None
+    g_node: np.ndarray | None = None
 
 
-def _vertex_maxima(st: LinearStructure, K, P, Q_star, V, rest=None) -> tuple[float, np.ndarray]:
-    """(max λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½), max row norms g) over E ∈ conv(V) ⊕ {|R'| <= rest}
-    (class doc of LinearMargin): the maxima over the vertices V (n, 3, 3), and for the entries of
-    ``rest`` a perturbation bound — with Δ = Σ_ij R'_ij B_ij (B_ij the model's matrix of entry ij) and
+def node_directions(st: LinearStructure, P: np.ndarray, A_E: np.ndarray) -> np.ndarray:
+    """a_{n,i} = 2 A_Eᵀ P (c_n E_{p,i} + b_n E_{v,i}) (..., M, 3, nz) for closed-loop matrices A_E
+    (..., nz, nz): 2φ₂ᵀ P A_E e = Σ_{n,i} r_{n,i} a_{n,i}ᵀ e with φ₂ = Σ_n W_n r_n (module doc)."""
+    c, b = st.W[:, 0, 0], st.W[:, 3, 0]
+    PA = P @ A_E                                               # rows E_jᵀ P A_E
+    return 2 * (c[:, None, None] * PA[..., None, :3, :] + b[:, None, None] * PA[..., None, 3:6, :])
+
+
+def biased_closed_loop(st: LinearStructure, K: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """A_E = A_K + Σ_n W_n E N_n (..., nz, nz) for Jacobian changes E (..., 3, 3): the closed loop
+    linearised at a biased steady state (module doc, point 3 (ii))."""
+    N = st.Mz + st.Ms @ K
+    A_K = st.A + st.B @ K
+    nz = A_K.shape[0]
+    basis = np.einsum("nij,nkl->jkil", st.W, N).reshape(9, nz * nz)   # Σ_jk E_jk B_jk
+    E = np.asarray(E, float)
+    return A_K + (E.reshape(-1, 9) @ basis).reshape(*E.shape[:-2], nz, nz)
+
+
+def output_jacobian(y) -> np.ndarray:
+    """J(y) = ∂a_0/∂(T, φ, θ) of (3) at ψ = 0 (..., 3, 3) at outputs y (..., 3), from
+    :data:`JACOBIAN_ENTRIES` (numpy, vectorised)."""
+    y = np.asarray(y, float)
+    T, p, t = y[..., 0], y[..., 1], y[..., 2]
+    f = {"s": np.sin, "c": np.cos, "1": np.ones_like}
+    J = np.zeros(y.shape[:-1] + (3, 3))
+    for i in range(3):
+        for j in range(3):
+            c, a, F_, G_ = JACOBIAN_ENTRIES[i][j]
+            if c:
+                J[..., i, j] = c * T**a * f[F_](p) * f[G_](t)
+    return J
+
+
+def _vertex_maxima(st: LinearStructure, K, P, Q_star, V, rest=None) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """(max λmax(Q*^-½ (A_Eᵀ P A_E − P + Q*) Q*^-½), max row norms g, max ‖a_{n,i,E} − a0‖_{P⁻¹},
+    max ‖a_{n,i,E}‖_{P⁻¹}) over E ∈ conv(V) ⊕ {|R'| <= rest} (class doc of LinearMargin): the maxima
+    over the vertices V (n, 3, 3), and for the entries of ``rest`` a perturbation bound — with
+    Δ = Σ_ij R'_ij B_ij (B_ij the model's matrix of entry ij) and
     ρ = Σ_ij rest_ij ‖P^½ B_ij Q*^-½ᵀ‖ >= ‖P^½ Δ Q*^-½ᵀ‖, λmax grows by at most
-    2ρ‖P^½ A_E Q*^-½ᵀ‖ + ρ² (Weyl's inequality) and g_i by Σ_ij rest_ij ‖P^-½ B_ijᵀ P e_i‖."""
+    2ρ‖P^½ A_E Q*^-½ᵀ‖ + ρ² (Weyl's inequality), g_i by Σ_ij rest_ij ‖P^-½ B_ijᵀ P e_i‖ and the
+    node directions by Σ_ij rest_ij ‖a_{n,i}(B_ij)‖_{P⁻¹} (the directions are linear in A_E)."""
     Lq = np.linalg.inv(np.linalg.cholesky(Q_star))           # Q*^-½ (a congruence: same λmax sign)
     Ph = scipy.linalg.sqrtm(P).real
     Pmh = np.linalg.inv(Ph)
     N = st.Mz + st.Ms @ K
     A_K = st.A + st.B @ K
-    rho, grow = 0.0, np.zeros(6)
+    a0 = node_directions(st, P, A_K)
+    M = len(st.W)
+    rho, grow, grow_a = 0.0, np.zeros(6), np.zeros((M, 3))
     if rest is not None:
         for i, j in zip(*np.nonzero(rest)):
             E = np.zeros((3, 3))
@@ -512,17 +571,22 @@ def _vertex_maxima(st: LinearStructure, K, P, Q_star, V, rest=None) -> tuple[flo
             Bij = np.einsum("nab,bc,ncd->ad", st.W, E, N)
             rho += rest[i, j] * np.linalg.norm(Ph @ Bij @ Lq.T, 2)
             grow += rest[i, j] * np.linalg.norm((P @ Bij)[:6] @ Pmh, axis=1)
+            grow_a += rest[i, j] * np.linalg.norm(node_directions(st, P, Bij) @ Pmh, axis=2)
     worst, gmax = -np.inf, np.zeros(6)
+    amax, arad = np.zeros((M, 3)), np.zeros((M, 3))
     for chunk in np.array_split(V, max(1, len(V) // 512)):
-        A_E = A_K[None] + np.einsum("nij,vjk,nkl->vil", st.W, chunk, N)
-        M = Lq @ (np.swapaxes(A_E, 1, 2) @ P @ A_E - P + Q_star) @ Lq.T
-        lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, -1]
+        A_E = biased_closed_loop(st, K, chunk)
+        Mx = Lq @ (np.swapaxes(A_E, 1, 2) @ P @ A_E - P + Q_star) @ Lq.T
+        lam = np.linalg.eigvalsh(0.5 * (Mx + np.swapaxes(Mx, 1, 2)))[:, -1]
         if rho > 0:
             lam = lam + 2 * rho * np.linalg.norm(Ph @ A_E @ Lq.T, 2, axis=(1, 2)) + rho * rho
         worst = max(worst, float(lam.max()))
         G = (P @ A_E)[:, :6]                                  # rows E_iᵀ P A_E, i = p, v
         gmax = np.maximum(gmax, np.linalg.norm(G @ Pmh, axis=2).max(axis=0))
-    return worst, gmax + grow
+        a = node_directions(st, P, A_E)                       # (v, M, 3, nz)
+        amax = np.maximum(amax, np.linalg.norm(a @ Pmh, axis=3).max(axis=0))
+        arad = np.maximum(arad, np.linalg.norm((a - a0) @ Pmh, axis=3).max(axis=0))
+    return worst, gmax + grow, arad + grow_a, amax + grow_a
 
 
 def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
@@ -531,13 +595,106 @@ def linear_margin(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.
     lo, hi = jacobian_change_intervals(steady_state_box(vehicle, bias_bound), vehicle.g)
     V1 = _box_vertices(lo, hi)
     V2, rest = _enclosure_vertices(*jacobian_change_enclosure(bias_bound, vehicle))
-    w1, g1 = _vertex_maxima(st, K, P, Q_star, V1)
-    w2, g2 = _vertex_maxima(st, K, P, Q_star, V2, rest)
-    return LinearMargin(float(-min(w1, w2)), np.minimum(g1, g2), len(V1) + len(V2))
+    w1, g1, r1, n1 = _vertex_maxima(st, K, P, Q_star, V1)
+    w2, g2, r2, n2 = _vertex_maxima(st, K, P, Q_star, V2, rest)
+    a0 = node_directions(st, P, st.A + st.B @ K)
+    return LinearMargin(float(-min(w1, w2)), np.minimum(g1, g2), len(V1) + len(V2),
+                        a0=a0, a_radius=np.minimum(r1, r2), g_node=np.minimum(n1, n2))
+
+
+def hessian_intervals(box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Entrywise intervals [lo, hi] (3, 3, 3) of the second derivatives ∂²a_i/∂y² of a_0(T, φ, θ) (3)
+    at ψ = 0 over the box T ∈ [T_lo, T_hi], |φ| <= φ̄, |θ| <= θ̄ (<= π/2), by interval arithmetic on
+    the closed forms (sin ∈ [−sin b, sin b], cos ∈ [cos b, 1]):
+    a_x: Tφ −sφ sθ, Tθ cφ cθ, φφ −T cφ sθ, φθ −T sφ cθ, θθ −T cφ sθ;
+    a_y: Tφ −cφ, φφ T sφ;  a_z: Tφ −sφ cθ, Tθ −cφ sθ, φφ −T cφ cθ, φθ T sφ sθ, θθ −T cφ cθ (the rest 0)."""
+    T_lo, T_hi, pb, tb = box
+    pb, tb = min(pb, math.pi / 2), min(tb, math.pi / 2)
+
+    def mul(*xs):
+        lo, hi = xs[0]
+        for a, b in xs[1:]:
+            p = (lo * a, lo * b, hi * a, hi * b)
+            lo, hi = min(p), max(p)
+        return lo, hi
+
+    def neg(x):
+        return -x[1], -x[0]
+
+    T = (T_lo, T_hi)
+    sp, cp = (-math.sin(pb), math.sin(pb)), (math.cos(pb), 1.0)
+    s_t, ct = (-math.sin(tb), math.sin(tb)), (math.cos(tb), 1.0)
+    zero = (0.0, 0.0)
+    entries = ({(0, 1): neg(mul(sp, s_t)), (0, 2): mul(cp, ct), (1, 1): neg(mul(T, cp, s_t)),
+                (1, 2): neg(mul(T, sp, ct)), (2, 2): neg(mul(T, cp, s_t))},
+               {(0, 1): neg(cp), (1, 1): mul(T, sp)},
+               {(0, 1): neg(mul(sp, ct)), (0, 2): neg(mul(cp, s_t)), (1, 1): neg(mul(T, cp, ct)),
+                (1, 2): mul(T, sp, s_t), (2, 2): neg(mul(T, cp, ct))})
+    lo, hi = np.zeros((3, 3, 3)), np.zeros((3, 3, 3))
+    for i, ent in enumerate(entries):
+        for (a, b), (l, h) in ent.items():
+            lo[i, a, b] = lo[i, b, a] = l
+            hi[i, a, b] = hi[i, b, a] = h
+    return lo, hi
+
+
+#: relative allowance on the eigenvalue computations of the directional remainder bound (floating point)
+EIG_ALLOWANCE = 1e-9
+
+
+def directional_constant(a: np.ndarray, Mt: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
+                         intervals: int = 16, multipliers: int = 13) -> float:
+    """A proved C >= sup over ‖v‖_P = 1 of |aᵀv| · vᵀM̃v / vᵀQ*v, M̃ ⪰ 0 (``Mt``).
+
+    The range [0, ‖a‖_{P⁻¹}] of |aᵀv| on the P-sphere is cut into ``intervals`` pieces [t1, t2].
+    On a piece, |aᵀv| vᵀM̃v <= t2 vᵀM̃v, and the piece is {(aᵀv)² >= t1² vᵀPv}; by the S-procedure,
+    for any λ >= 0, t2 vᵀM̃v − C vᵀQ*v <= −λ((aᵀv)² − t1² vᵀPv) <= 0 there whenever
+    t2 M̃ + λ(aaᵀ − t1²P) ⪯ C Q*, i.e. C = λmax(Q*^-½ (t2 M̃ + λ(aaᵀ − t1²P)) Q*^-½).  Every λ
+    gives a valid C; the smallest over a grid of ``multipliers`` values (and λ = 0) is kept per
+    piece, the largest over the pieces returned (times 1 + :data:`EIG_ALLOWANCE`).  This keeps the
+    alignment of the multiplier aᵀv with the quadratic form — e.g. a vertical multiplier against a
+    quadratic form of the attitude (horizontal) — which the product of the two maxima
+    ‖a‖_{P⁻¹} λmax(Q*^-½M̃Q*^-½) loses (λ = 0 on the single piece [0, ‖a‖] is that product)."""
+    Ci = np.linalg.inv(np.linalg.cholesky(Q_star))
+    Mq = Ci @ Mt @ Ci.T
+    Mq = 0.5 * (Mq + Mq.T)
+    aq = Ci @ a
+    Aq = np.outer(aq, aq)
+    Pq = Ci @ P @ Ci.T
+    Pq = 0.5 * (Pq + Pq.T)
+    tmax = math.sqrt(max(float(a @ np.linalg.solve(P, a)), 0.0))
+    lam_M = float(np.linalg.eigvalsh(Mq)[-1])
+    if tmax == 0.0 or lam_M <= 0.0:
+        return 0.0
+    t = np.linspace(0.0, tmax, intervals + 1)
+    t1, t2 = t[:-1], t[1:]
+    # the multiplier's scale: where λ t1² P is of the order of t2 M̃ (and λ aaᵀ of C Q*)
+    scale = t2 * lam_M / np.maximum(t1 * t1 * float(np.linalg.eigvalsh(Pq)[0]), 1e-300 + t2 * lam_M / (tmax * tmax) * 1e-6)
+    base = Aq[None] - (t1 * t1)[:, None, None] * Pq                       # (K, n, n)
+
+    def value(lam):                                                       # λmax per piece, lam (K, J)
+        X = t2[:, None, None, None] * Mq + lam[..., None, None] * base[:, None]
+        return np.linalg.eigvalsh(X)[..., -1]
+
+    expo = np.linspace(-4.0, 1.0, multipliers)
+    vals = value(scale[:, None] * 10.0 ** expo[None, :])
+    best = np.minimum(vals.min(axis=1), value(np.zeros((intervals, 1)))[:, 0])
+    # golden-section refinement of log λ around each piece's best grid point (any λ is valid)
+    j = np.argmin(vals, axis=1)
+    step = expo[1] - expo[0]
+    lo, hi = expo[j] - step, expo[j] + step
+    gr = (math.sqrt(5) - 1) / 2
+    for _ in range(6):
+        x1, x2 = hi - gr * (hi - lo), lo + gr * (hi - lo)
+        f = value(scale[:, None] * 10.0 ** np.c_[x1, x2])
+        best = np.minimum(best, f.min(axis=1))
+        left = f[:, 0] < f[:, 1]
+        hi, lo = np.where(left, x2, hi), np.where(left, lo, x1)
+    return float(best.max() * (1 + EIG_ALLOWANCE))
 
 
 def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
-                    steady_box: tuple[float, float, float, float]) -> RemainderBound:
+                    steady_box: tuple[float, float, float, float], lin: "LinearMargin | None" = None) -> RemainderBound:
     """The bounds of the second-order remainder φ₂ on X_f = {eᵀPe <= δ} for every steady state of
     ``steady_box`` (module doc, point 3 (ii); the proof is in ``docs/flight-certificates.md``).
 
@@ -545,14 +702,29 @@ def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndar
     φ₂(e) = Σ_n W_n r_n, r_n = a_0(y_s + Δy_n) − a_0(y_s) − J(y_s)Δy_n.  Taylor's theorem with
     Lagrange remainder, component by component, on the segment [y_s, y_s + Δy_n] inside the box
     B(δ) of outputs (|Δy_n,j| <= β_n,j √δ, β_n,j = sqrt(N_n,j P⁻¹ N_n,jᵀ), the support function of
-    X_f): |r_n,i| <= ½ |Δy_n|ᵀ H̄_i |Δy_n|; with |Δy_n,j| <= β'_n,j sqrt(eᵀQ*e),
-    β'_n,j = sqrt(N_n,j Q*⁻¹ N_n,jᵀ): |r_n,i| <= ½ β'_nᵀ H̄_i β'_n · eᵀQ*e.  φ₂ = (Σ_n c_n r_n,
-    Σ_n b_n r_n, 0) with c_n, b_n >= 0, so |φ₂,i| <= ½ γ_i eᵀQ*e componentwise.
+    X_f): r_n,i = ½ Δy_nᵀ H_i(ξ) Δy_n with H_i(ξ) in the interval matrix [H_lo, H_hi] of
+    :func:`hessian_intervals` over B(δ).  Two bounds of |r_n,i| by a quadratic form eᵀM̃_n,i e,
+    M̃ ⪰ 0, the one with the smaller λmax(Q*^-½M̃Q*^-½) =: h_n,i kept:
+    (a) |Δy|ᵀH̄_i|Δy| <= β'_nᵀH̄_iβ'_n eᵀQ*e (Cauchy–Schwarz, β'_n,j = sqrt(N_n,j Q*⁻¹ N_n,jᵀ),
+        H̄ = max(|H_lo|, |H_hi|)): M̃ = (β'ᵀH̄β') Q*;
+    (b) with H_c, H_r the interval's centre and radius, |Δyᵀ H Δy| <= |eᵀN_nᵀH_cN_n e| +
+        |Δy|ᵀH_r|Δy| <= eᵀ(|N_nᵀH_cN_n|_{Q*} + m N_nᵀN_n)e, |·|_{Q*} the matrix absolute value in
+        the Q* metric, m = λmax(H_r) (H_r >= 0 entrywise), or (β'ᵀH_rβ') Q* for the last term.
+    φ₂ = (Σ_n c_n r_n, Σ_n b_n r_n, 0) with c_n, b_n >= 0, so |φ₂,i| <= ½ γ_i eᵀQ*e componentwise,
+    γ = (Σ_n c_n h_n, Σ_n b_n h_n).
+
+    With ``lin`` (the node directions of :class:`LinearMargin`), also the directional bound of the
+    cross term: |2φ₂ᵀPA_E e| <= Σ_{n,i} |r_n,i| |a_{n,i,E}ᵀe| <= √δ ℓ(e, Ke) · ``cross`` on X_f, with
+    ``cross`` = Σ_{n,i} ½ min(g_node h, :func:`directional_constant` (a0, M̃) + a_radius h)
+    (homogeneity: for ‖e‖_P = s <= √δ, |a0ᵀe| eᵀM̃e <= C s eᵀQ*e; |(a_E − a0)ᵀe| <= a_radius s).
+    Without it ``cross`` is nan and the decrease uses the componentwise product γ·g.
 
     Returns γ (6,) in ``gamma``, Γ₂ = max over the 64 sign vertices σ of ‖σ∘γ/2‖²_P (the largest
-    φ₂ᵀPφ₂/(eᵀQ*e)² on the box: a convex function) in ``Gamma2``, and the box."""
+    φ₂ᵀPφ₂/(eᵀQ*e)² on the box: a convex function) in ``Gamma2``, ``cross`` and the box."""
     Pinv = np.linalg.inv(P)
     Qinv = np.linalg.inv(Q_star)
+    Ci = np.linalg.inv(np.linalg.cholesky(Q_star))
+    C = np.linalg.cholesky(Q_star)
     N = st.Mz + st.Ms @ K                                     # (M, 3, nz)
     beta = np.sqrt(np.einsum("nij,jk,nik->ni", N, Pinv, N))    # (M, 3)
     beta_q = np.sqrt(np.einsum("nij,jk,nik->ni", N, Qinv, N))  # (M, 3)
@@ -560,8 +732,27 @@ def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndar
     T_lo, T_hi, p_s, t_s = steady_box
     bT, bp, bt = beta.max(axis=0)
     box = (T_lo - bT * r, T_hi + bT * r, p_s + bp * r, t_s + bt * r)
-    H = hessian_bounds(max(abs(box[0]), abs(box[1])), box[2], box[3])
-    h = np.einsum("nj,ijk,nk->ni", beta_q, H, beta_q)         # (M, 3)
+    H_lo, H_hi = hessian_intervals(box)
+    Hbar = np.maximum(np.abs(H_lo), np.abs(H_hi))
+    Hc, Hr = 0.5 * (H_lo + H_hi), 0.5 * (H_hi - H_lo)
+    M_nodes = len(st.W)
+    h = np.zeros((M_nodes, 3))
+    cross = 0.0 if lin is not None and lin.a0 is not None else float("nan")
+    for n in range(M_nodes):
+        Nn = N[n]
+        lam_N = float(np.linalg.eigvalsh(Nn @ Qinv @ Nn.T)[-1])
+        for i in range(3):
+            h_a = float(beta_q[n] @ Hbar[i] @ beta_q[n])
+            Mc = Ci @ Nn.T @ Hc[i] @ Nn @ Ci.T
+            w, U = np.linalg.eigh(0.5 * (Mc + Mc.T))
+            Mabs = C @ (U * np.abs(w)) @ U.T @ C.T
+            r_eig, r_cs = float(np.linalg.eigvalsh(Hr[i])[-1]) * lam_N, float(beta_q[n] @ Hr[i] @ beta_q[n])
+            Mb = Mabs + (float(np.linalg.eigvalsh(Hr[i])[-1]) * Nn.T @ Nn if r_eig < r_cs else r_cs * Q_star)
+            h_b = float(np.linalg.eigvalsh(Ci @ Mb @ Ci.T)[-1]) * (1 + EIG_ALLOWANCE)
+            Mt, h[n, i] = (Mb, h_b) if h_b < h_a else (h_a * Q_star, h_a)
+            if lin is not None and lin.a0 is not None and h[n, i] > 0:
+                direc = directional_constant(lin.a0[n, i], Mt, P, Q_star) + lin.a_radius[n, i] * h[n, i]
+                cross += 0.5 * min(lin.g_node[n, i] * h[n, i], direc)
     c = st.W[:, 0, 0]                                         # position weights c_n
     b = st.W[:, 3, 0]                                         # velocity weights b_n
     gamma = np.r_[c @ h, b @ h]                               # (6,)
@@ -569,17 +760,18 @@ def remainder_bound(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndar
     Pe = P[:6, :6]
     half = 0.5 * signs * gamma
     Gamma2 = float(np.einsum("vi,ij,vj->v", half, Pe, half).max())
-    return RemainderBound(float(delta), gamma, Gamma2, tuple(float(v) for v in box))
+    return RemainderBound(float(delta), gamma, Gamma2, tuple(float(v) for v in box), float(cross))
 
 
 def decrease_excess(delta: float, st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray,
                     steady_box, lin: LinearMargin) -> float:
     """Upper bound of (F(e⁺) − F(e) + ℓ(e, Ke)) / ℓ(e, Ke) over X_f = {eᵀPe <= δ} and the biased
-    steady states: −μ + √δ Σ_i γ_i g_i + λmax(P^-½ Q* P^-½) δ Γ₂ (<= 0: the decrease holds)."""
-    rem = remainder_bound(delta, st, K, P, Q_star, steady_box)
+    steady states: −μ + √δ min(Σ_i γ_i g_i, cross) + λmax(P^-½ Q* P^-½) δ Γ₂ (<= 0: the decrease
+    holds; ``cross`` the directional bound of :func:`remainder_bound`)."""
+    rem = remainder_bound(delta, st, K, P, Q_star, steady_box, lin)
     Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
     lam_l = eig_max(Pmh @ Q_star @ Pmh)
-    return float(-lin.mu + math.sqrt(delta) * float(rem.gamma @ lin.g) + lam_l * delta * rem.Gamma2)
+    return float(-lin.mu + math.sqrt(delta) * rem.cross_term(lin.g) + lam_l * delta * rem.Gamma2)
 
 
 def _largest_level(ok, hi: float, iters: int = 60) -> float:
@@ -595,6 +787,50 @@ def _largest_level(ok, hi: float, iters: int = 60) -> float:
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def remainder_level(st: LinearStructure, K: np.ndarray, P: np.ndarray, Q_star: np.ndarray, steady_box,
+                    lin: LinearMargin, start: float, margin: float = 1e-9, refine: int = 10) -> float:
+    """A proved level of the remainder condition: a δ with excess(δ) <= −``margin``
+    (:func:`decrease_excess`), as large as a short search finds.  The bound's constants S (the
+    cross term) and Γ₂ computed on the output box B(δ_b) hold for every δ <= δ_b (B(δ) ⊆ B(δ_b) and
+    the interval bounds only grow with the box), so the root δ* of −μ + √δ S + λ_ℓ δ Γ₂ = −margin
+    is proved whenever δ* <= δ_b: one evaluation at δ_b gives a proved level, and a bisection
+    between it and δ_b (each step a full evaluation) refines it.  Starting at ``start`` (δ_input:
+    larger levels are not used), levels ×10 above it are tried while they hold."""
+    Pmh = np.linalg.inv(scipy.linalg.sqrtm(P).real)
+    lam_l = eig_max(Pmh @ Q_star @ Pmh)
+
+    def root(db: float) -> float:
+        rem = remainder_bound(db, st, K, P, Q_star, steady_box, lin)
+        S, G = rem.cross_term(lin.g), rem.Gamma2
+        c = lin.mu - margin                       # solve λ_ℓ Γ₂ x² + S x − c = 0, x = √δ
+        if c <= 0:
+            return 0.0
+        a = lam_l * G
+        x = c / S if a <= 0 else (2 * c) / (S + math.sqrt(S * S + 4 * a * c)) if S > 0 else math.sqrt(c / a)
+        return x * x
+
+    db = start
+    r = root(db)
+    if r >= db:                                   # holds at the start: try larger levels
+        lo = db
+        for _ in range(6):
+            if root(10 * lo) < 10 * lo:
+                break
+            lo *= 10
+        else:
+            return lo
+        hi = 10 * lo
+    else:
+        lo, hi = min(r, db), db
+    if lo <= 0:
+        return 0.0
+    for _ in range(refine):                       # bisection in log δ: mid is proved when root(mid) >= mid
+        mid = math.sqrt(lo * hi)
+        r = root(mid)
+        lo, hi = (mid, hi) if r >= mid else (max(lo, r), mid)
     return lo
 
 
@@ -656,12 +892,12 @@ def certify_flight(spec: FlightSpec, gamma_horizon: int = 2000) -> FlightDesign:
             f"{spec.name}: over the steady states of the biases ‖d‖ <= {spec.disturbance_bound:g} the linear part "
             f"of the decrease condition fails (μ = {lin.mu:.4g} <= 0); raise kappa or lower disturbance_bound")
     excess = lambda dl: decrease_excess(dl, st, K, P, Q_star, box_s, lin)  # noqa: E731
-    delta_rem = _largest_level(lambda dl: excess(dl) <= -1e-9, max(delta_in, 1e-12) * 1e3)
+    delta_rem = remainder_level(st, K, P, Q_star, box_s, lin, max(delta_in, 1e-12))
     delta = min(delta_in, delta_rem)
     if not delta > 0:
         raise CertificateError(f"{spec.name}: no positive terminal level satisfies the remainder condition")
     binding = ("rate limits" if delta_rate <= delta_in else "inputs") if delta_in <= delta_rem else "remainder"
-    rem = remainder_bound(delta, st, K, P, Q_star, box_s)
+    rem = remainder_bound(delta, st, K, P, Q_star, box_s, lin)
     excess_at = excess(delta)
     rho = 1.0 - q
     # u-NMPC: γ_k on X_f (module doc, point 4), against ℓ*(e) >= eᵀQ_ℓe

@@ -11,6 +11,8 @@ local controller s = s_s + K e and one step of the model's numpy equations
 (ii)  F(e⁺) − F(e) + ℓ(e, s − s_s) <= 0                     Assumption 1 / (13): the decrease
 (iii) F(e⁺) <= ρ F(e)                                       the contraction ρ = 1 − q
 (iv)  (F(e⁺) − F(e) + ℓ)/ℓ <= the proved bound ``excess``   the remainder bound holds at the samples
+(v)   |2φ₂ᵀ P A_d e| / (√δ ℓ) <= the proved cross-term bound  the directional remainder bound, with
+      φ₂ = e⁺ − A_d e and A_d the closed loop linearised at the sample's own biased steady state
 
 ℓ is the design's stage cost with its rate term (:meth:`~.flight.FlightSpec.stage_cost`).
 Margins are positive when the statement holds; (i), (i') in the inputs' units, (ii)-(iii) divided by
@@ -23,10 +25,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.costs import quadratic_form
-from ..model.inner_loop import Discretisation, deviation_array, from_yaw_frame, step_array, target_state
+from ..model.inner_loop import (Discretisation, deviation_array, from_yaw_frame, hover_jacobian, hover_outputs,
+                                 steady_state_terms, step_array, target_state)
 from .audit import AuditReport, CheckResult
 from .ellipsoid import Ellipsoid
-from .flight import FlightDesign
+from .flight import FlightDesign, biased_closed_loop, output_jacobian
 
 CHECKS = {
     "input_admissible": "(i) local input in U (4)",
@@ -34,6 +37,7 @@ CHECKS = {
     "decrease": "(ii) F(e+) - F(e) + l(e, Ke) <= 0 (13)",
     "contraction": "(iii) F(e+) <= rho F(e)",
     "remainder_bound": "(iv) sampled decrease within the proved bound",
+    "cross_bound": "(v) sampled remainder cross term within its bound",
 }
 
 
@@ -66,6 +70,16 @@ def flight_audit_margins(design: FlightDesign, e: np.ndarray, psi: np.ndarray, d
     ell = spec.stage_cost(e0[:, :nz], u - s_s)
     n2 = np.maximum(np.einsum("ni,ni->n", e, e), 1e-300)
     dec = F1 - F0 + ell
+    # (v): φ₂ = e⁺ − A_d e at the sample's biased steady state y_s (yaw frame: a_0 at ψ = 0)
+    if lay.disturbance:
+        y_s = np.stack(np.broadcast_arrays(*steady_state_terms([d[:, 0], d[:, 1], d[:, 2]], psi, veh.g, loop)[0]), -1)
+    else:
+        y_s = np.broadcast_to(np.array(hover_outputs(veh.g)), (len(e), 3))
+    A_d = biased_closed_loop(design.structure, design.K, output_jacobian(y_s) - hover_jacobian(veh.g))
+    ez = e0[:, :nz]
+    lin_e = np.einsum("nij,nj->ni", A_d, ez)
+    phi2 = ep - lin_e
+    cross = np.abs(2 * np.einsum("ni,ij,nj->n", phi2, P, lin_e)) / (np.sqrt(design.delta) * np.maximum(ell, 1e-300))
     if spec.rate_limit is not None:
         rate = np.min(spec.rate_limit - np.abs(u - x[:, lay.i_setpoint]), axis=1)
     else:
@@ -76,6 +90,7 @@ def flight_audit_margins(design: FlightDesign, e: np.ndarray, psi: np.ndarray, d
         "decrease": -dec / n2,
         "contraction": (design.rho * F0 - F1) / n2,
         "remainder_bound": design.excess - dec / np.maximum(ell, 1e-300),
+        "cross_bound": design.remainder.cross_term(design.linear.g) - cross,
     }
 
 

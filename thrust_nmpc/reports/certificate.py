@@ -40,9 +40,13 @@ def flight_certificate_text(d: FlightDesign, audit: AuditReport | None = None) -
         f"  P            κ P_lqr, κ = {s.kappa:g}; λ(P) ∈ [{eig_min(d.P_state):.4g}, {eig_max(d.P_state):.4g}]",
         f"  linear part  μ = {lin.mu:.4f} (κ − 1 at d = 0) over {lin.vertices} vertices of the biased Jacobians",
         f"  δ            {d.delta:.6g}  (inputs in U: {d.delta_input:.6g}; remainder dominated: "
-        f"{d.delta_remainder:.6g}; binding: {d.binding})",
+        f"{d.delta_remainder:.6g}; binding: {d.binding}); proved δ / input-limited δ = "
+        f"{d.delta / d.delta_input:.1%}",
         f"               proved (F(e⁺) − F(e) + ℓ)/ℓ <= {d.excess:.3g} on X_f; semi-axes "
         f"{np.array2string(d.terminal_set_state.semi_axes(), precision=4)}",
+        f"               remainder: |2φ₂ᵀPA_d e| <= {d.remainder.cross_term(lin.g):.4g} √δ ℓ "
+        f"({'directional S-procedure bound' if d.remainder.cross < d.remainder.gamma @ lin.g else 'componentwise bound'}"
+        f"; componentwise γ·g = {d.remainder.gamma @ lin.g:.4g}), φ₂ᵀPφ₂ <= {d.remainder.Gamma2:.4g} ℓ²",
         f"               inner-loop outputs covered: T ∈ [{d.remainder.box[0]:.4f}, {d.remainder.box[1]:.4f}], "
         f"|φ| <= {d.remainder.box[2]:.4f}, |θ| <= {d.remainder.box[3]:.4f}",
         f"  ρ            {d.rho:.6f}  (F(e⁺) <= ρ F(e) on X_f)",
