@@ -26,8 +26,10 @@ instead (``docs/flight-certificates.md`` has the argument in full):
        is bounded over a box containing every biased Jacobian by a vertex enumeration (the bound
        is convex in the Jacobian: :func:`linear_margin`), the remainder componentwise by the second
        derivatives of a_0 (3) over the box of inner-loop outputs that X_f reaches, measured against
-       ℓ(e, Ke) itself (:func:`remainder_bound`); together (:func:`decrease_excess`)
-       F(e⁺) − F(e) + ℓ <= ℓ · (−μ + √δ γ·g + λ_ℓ δ Γ₂) <= 0.
+       ℓ(e, Ke) itself (:func:`remainder_bound`), and the cross term 2φ₂ᵀPA_d e node by node and
+       component by component by an S-procedure that keeps the alignment of its multiplier with
+       the remainder's quadratic form (:func:`directional_constant`); together
+       (:func:`decrease_excess`) F(e⁺) − F(e) + ℓ <= ℓ · (−μ + √δ min(γ·g, cross) + λ_ℓ δ Γ₂) <= 0.
        This is Assumption 1 / (13): X_f is invariant and NMPC-t is stable (Theorem 1's argument,
        for every ψ: the dynamics in the yaw frame do not depend on ψ).
 4. **u-NMPC**: with ℓ*(e) = min_σ ℓ(e, σ) >= eᵀQ_ℓe (Q_ℓ = Q + Sᵀ(R⁻¹ + R_Δ⁻¹)⁻¹S, the
@@ -40,8 +42,8 @@ instead (``docs/flight-certificates.md`` has the argument in full):
 
 What is proved and what is sampled: the bounds of 3 and the support functions are proofs about
 the prediction model (up to floating point); :func:`thrust_nmpc.certificates.flight_audit.audit_flight_design`
-checks (i), the rate limits, the decrease, the contraction and the remainder bound itself at
-sampled states, yaws and biases with the model's own numpy step.
+checks (i), the rate limits, the decrease, the contraction, the remainder bound and its cross term
+at sampled states, yaws and biases with the model's own numpy step.
 """
 
 from __future__ import annotations
