@@ -71,15 +71,15 @@ def _flight_state(pr, y, vy):
 
 
 def test_flight_oracle_decides_with_the_dual_proofs_and_the_cross_check_re_evaluates_them(flight):
-    """Along v_y = 0: rest and y = 0.2 m feasible (re-simulated plans), y = 0.24 m proved by a
-    bisection tree, y = 0.36, v_y = −0.15 by one dual separation, y = 3 m by the plain bound; the
+    """Along v_y = 0: rest and y = 0.2 m feasible (re-simulated plans), y = 0.26 m proved by a
+    bisection tree (with the proved X_f level of the directional remainder bound), y = 0.36, v_y = −0.15 by one dual separation, y = 3 m by the plain bound; the
     cross-check re-evaluates each proof (and fails once a proof is tampered with); IPOPT's phase 1
     (the reference) finds no plan for the proved states."""
     import pandas as pd
 
     from thrust_nmpc.analysis import regions as R
     pr = flight
-    X = np.stack([_flight_state(pr, *s) for s in [(0.0, 0.0), (0.2, 0.0), (0.24, 0.0), (0.36, -0.15), (3.0, 0.0)]])
+    X = np.stack([_flight_state(pr, *s) for s in [(0.0, 0.0), (0.2, 0.0), (0.26, 0.0), (0.36, -0.15), (3.0, 0.0)]])
     rows = []
     for x in X:                                  # independent states (no neighbour hints)
         rows += R.feasibility_line(pr, 0.0, x[None])
@@ -104,3 +104,43 @@ def test_flight_oracle_decides_with_the_dual_proofs_and_the_cross_check_re_evalu
 def test_flight_reference_classification_uses_the_dual_proof(flight):
     f = classify_feasibility(flight, _flight_state(flight, 0.36, -0.15), starts=0)
     assert f.verdict == "infeasible" and "dual separation" in f.reason and f.mu is not None
+
+
+def test_flight_oracle_on_a_second_order_loop_with_a_dead_time_and_a_rate_cost():
+    """The augmented model (second-order roll/pitch that overshoot, a 20 ms attitude dead time, the
+    previous set-point as a state, a rate cost): the lifted prediction is the model's rollout, its
+    outputs stay in the exact boxes, and the oracle decides along v_y = 0 — a re-simulated plan,
+    a dual separation, the plain bound — every verdict re-checked by the cross-check; IPOPT's
+    phase 1 finds no plan for the dual-proved state."""
+    import pandas as pd
+
+    from thrust_nmpc.analysis import regions as R
+    from thrust_nmpc.certificates.flight import FlightSpec, certify_flight
+    from thrust_nmpc.model.dynamics import acceleration_array
+    from thrust_nmpc.model.inner_loop import InnerLoop
+    from thrust_nmpc.model.vehicle import Vehicle
+    from thrust_nmpc.nmpc.dual_separation import DualSeparation
+    il = InnerLoop(delay_attitude=0.02, order=2, omega_roll=12.0, omega_pitch=12.0, zeta_roll=0.5, zeta_pitch=0.5,
+                   tau_thrust=0.1)
+    spec = FlightSpec("nmpc-t", Vehicle(), il, [2, 2, 2, 0.3, 0.3, 0.3, 0.5, 0.5, 0.01, 0.005, 0.005], 0.02, 8,
+                      kappa=3.0, rate_weight=[0.05, 4.0, 4.0], disturbance_bound=0.2, name="order 2")
+    pr = NMPCProblem(certify_flight(spec))
+    assert pr.model.layout.rates and pr.model.layout.setpoint
+    hs, veh = DualSeparation(pr, 0.0).hs, pr.vehicle
+    rng = np.random.default_rng(0)
+    x0 = pr.model.x_e.copy()
+    x0[:6] = rng.normal(0, 0.3, 6)
+    U = rng.uniform(veh.u_lower, veh.u_upper, (pr.N, 3))
+    X = pr.model.rollout_inputs(x0, U, 0.4)
+    Y = hs.outputs(x0, U.ravel())
+    np.testing.assert_allclose(hs.terminal(x0, U.ravel(), acceleration_array(Y, 0.4, veh.g)), X[-1][:hs.nz], atol=1e-12)
+    lo, hi = hs.output_boxes(x0)
+    assert np.all(Y >= lo - 1e-12) and np.all(Y <= hi + 1e-12)
+    states = [_flight_state(pr, y, 0.0) for y in (0.2, 0.4, 3.0)]
+    rows = [r for x in states for r in R.feasibility_line(pr, 0.0, x[None])]
+    assert [r["verdict"] for r in rows] == ["feasible", "infeasible", "infeasible"]
+    assert "dual separation" in rows[1]["reason"] and "reachability bound" in rows[2]["reason"]
+    chk = R.cross_check(pd.DataFrame(rows), pr)
+    assert chk["passed"] and chk["infeasible_proved"] == 2 and chk["feasible_verified"] == 1, str(chk)
+    v, _ = terminal_reachability(pr, states[1], 0.0, pr.N, starts=1)
+    assert v > pr.delta

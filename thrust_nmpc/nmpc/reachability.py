@@ -147,8 +147,6 @@ def affine_structure(model) -> AffineStructure | None:
         return AffineStructure(state_matrix(dt), np.zeros((6, 3)), input_matrix(dt)[None], np.zeros((1, 3, 6)),
                                np.eye(3)[None], 6, (-1, -1, -1), np.ones(3))
     if isinstance(model, InnerLoopModel):
-        if model.layout.rates:          # a second-order response overshoots: no output box of the set-points
-            return None
         from ..model.inner_loop import node_outputs, step_from_accelerations
         lay, loop, disc = model.layout, model.loop, model.disc
         nx, M = model.nx, len(disc.t)
