@@ -317,7 +317,8 @@ def test_certify_cli_on_a_flight_design_loads_no_pyomo(root):
 # ---------------------------------------------------------------- the estimator and the controller
 def test_estimator_finds_the_bias_on_its_own_model(designs):
     """Measurements from the model itself with a constant bias: the estimate converges to it; a
-    measured attitude replaces the reconstructed one."""
+    measured attitude is ignored when the model's response is trusted (attitude_process_std = 0)
+    and pulls the estimate toward it when fused."""
     model = InnerLoopModel.from_design(designs["experiment-nmpc-t"].design)
     est = StateEstimator(model)
     d_true = np.array([0.2, -0.3, -0.29])
@@ -332,8 +333,15 @@ def test_estimator_finds_the_bias_on_its_own_model(designs):
         u = u_k
     xh = est.update(x[:6], 0.3, u)
     np.testing.assert_allclose(xh[9:12], d_true, atol=2e-3)
+    import copy
+    twin = copy.deepcopy(est)
     xm = est.update(np.r_[x[:6], 0.05, -0.04], 0.3, u)
-    assert tuple(xm[6:8]) == (0.05, -0.04)
+    np.testing.assert_allclose(xm, twin.update(x[:6], 0.3, u), atol=1e-12)   # process std 0: the model is trusted
+    fused = StateEstimator(model, {"attitude_process_std": 0.02})              # fusion: docs of nmpc/estimator.py
+    for k in range(5):
+        xf = fused.update(np.r_[x[:6], x[6:8]], 0.3, u)
+    xf = fused.update(np.r_[x[:6], 0.05, -0.04], 0.3, u)
+    assert np.all(np.abs(xf[6:8] - [0.05, -0.04]) < np.abs(xm[6:8] - [0.05, -0.04]))
 
 
 def test_controller_from_file_is_the_flight_controller(designs):
