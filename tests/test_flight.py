@@ -178,6 +178,27 @@ def test_reference_nmpc_t_proves_half_the_input_level():
     assert F.decrease_excess(d.delta, d.structure, d.K, d.P_state, d.Q_star, d.steady_box, d.linear) <= -1e-9
 
 
+def test_sublevel_cap_of_the_local_controller(designs):
+    """The cap of any chain-into-X_f certificate around K: on {eᵀQ_ℓe <= cap} the local inputs stay
+    in U (sampled, boundary included), just above it a state leaves U; the certified level is below
+    it, and Section VI's x0 (V_N >= its first stage cost) is far above it."""
+    from thrust_nmpc.certificates.flight import input_margins
+    from thrust_nmpc.certificates.ellipsoid import Ellipsoid
+    d = designs["experiment-u-nmpc"].design
+    cap, Ql = d.sublevel_cap, d.spec.least_cost_matrix()
+    m = input_margins(d.spec, d.steady_box)
+    e = Ellipsoid(Ql, cap).sample_boundary(4000, np.random.default_rng(5))
+    assert np.all(np.abs(e @ d.K.T) <= m * (1 + 1e-9))
+    j = int(np.argmin(m**2 / np.einsum("ij,jk,ik->i", d.K, np.linalg.inv(Ql), d.K)))
+    v = np.linalg.solve(Ql, d.K[j])
+    e_out = v * np.sqrt(cap * (1 + 1e-6) / (v @ Ql @ v))
+    assert abs(d.K[j] @ e_out) > m[j]
+    assert d.sublevel <= cap
+    x0 = np.zeros(d.spec.layout.nz)
+    x0[1:3] = [0.15, -0.1]
+    assert x0 @ Ql @ x0 > 100 * cap
+
+
 def test_remainder_bound_dominates_the_sampled_remainder(designs):
     """At hover and sampled states of X_f (then locally maximised): |φ₂,i(e)| <= ½ γ_i ℓ(e, Ke)
     componentwise, and the cross term |2φ₂ᵀPA_K e| <= √δ · cross · ℓ — and the samples come within

@@ -283,6 +283,19 @@ class FlightDesign:
     delta_rate: float = float("inf")
 
     @property
+    def sublevel_cap(self) -> float:
+        """The largest level any certificate of this kind around the local controller K could cover:
+        min_j m_j² / (K_j Q_ℓ⁻¹ K_jᵀ), m the input margins (:func:`input_margins`).  Why: the chain
+        of :mod:`.horizon` covers {V_N <= c} only when {eᵀQ_ℓe <= c} ⊆ X_f (V_N >= ℓ* >= eᵀQ_ℓe at
+        every point of an optimal trajectory), and on X_f the local input s_s + Ke must lie in U,
+        i.e. |K_j e| <= m_j; the support function of {eᵀQ_ℓe <= c} in the direction K_j is
+        sqrt(c K_j Q_ℓ⁻¹ K_jᵀ).  It holds for every terminal weight P, level δ, κ, growth bound γ_k
+        and horizon N (``docs/flight-certificates.md``, "What no certificate of this kind can do")."""
+        m = input_margins(self.spec, self.steady_box)
+        Qi = np.linalg.inv(self.spec.least_cost_matrix())
+        return float(np.min(m**2 / np.einsum("ij,jk,ik->i", self.K, Qi, self.K)))
+
+    @property
     def P_state(self) -> np.ndarray:
         """Terminal weight of the steered states, κ P_lqr."""
         return self.spec.kappa * self.P_lqr
@@ -332,6 +345,7 @@ class FlightDesign:
                 "mu": self.linear.mu, "q": self.q, "rho": self.rho, "lqr_residual": self.lqr_residual,
                 "steady_box": list(self.steady_box), "remainder_box": list(self.remainder.box),
                 "N_min": self.N_min, "alpha": self.alpha, "sublevel": self.sublevel,
+                "sublevel_cap": self.sublevel_cap,
                 "horizon_certified": self.horizon_certified}
 
 

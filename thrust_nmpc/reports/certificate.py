@@ -52,6 +52,8 @@ def flight_certificate_text(d: FlightDesign, audit: AuditReport | None = None) -
         f"  ρ            {d.rho:.6f}  (F(e⁺) <= ρ F(e) on X_f)",
         f"  u-NMPC       γ_2 = {d.gammas[1]:.4f} (γ_k <= {d.gammas.max():.4f}); smallest certified horizon "
         f"N_min = {d.N_min}; α_N at N = {s.N}: {d.alpha:.4g}; covers V_N <= {d.sublevel:.4g}",
+        f"               no certificate around this K covers V_N above {d.sublevel_cap:.4g} (any P, δ, γ_k, N: "
+        f"its inputs leave U on {{eᵀQ_ℓe <= c}} beyond; proved)",
     ]
     if audit is not None:
         lines.append(f"  audit        {audit.n_states} states of X_f × {audit.n_psi} yaw angles ψ × sampled biases "
