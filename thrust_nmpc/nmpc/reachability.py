@@ -53,6 +53,7 @@ import numpy as np
 
 from ..model.dynamics import acceleration_array, input_matrix, state_matrix
 from .inner_loop_model import InnerLoopModel
+from .lifted_prediction import horizon_structure_of
 from .prediction import TranslationalModel
 
 GRID = 81
@@ -216,11 +217,10 @@ class SeparationBound:
     def output_box(self, x0) -> tuple[np.ndarray, np.ndarray]:
         """The box Y of the inner-loop outputs (T, φ, θ) reachable from x0: the union over the
         horizon's nodes of the exact interval boxes of the outputs' affine maps of (x0, s_0..s_{N−1})
-        (:meth:`~.dual_separation.HorizonStructure.output_boxes`).  For first-order lags it is
+        (:meth:`~.lifted_prediction.HorizonStructure.output_boxes`).  For first-order lags it is
         hull(y(0), k·U) (module doc); it stays valid when a response overshoots (second-order
         channels, impulse responses of either sign)."""
         if self._hs is None:
-            from .dual_separation import horizon_structure_of
             self._hs = horizon_structure_of(self.st, self.N, self.lo, self.hi)
             if self._hs is None:
                 raise ValueError("the prediction model's outputs depend on its accelerations: no output box")
