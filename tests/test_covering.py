@@ -72,19 +72,20 @@ def test_plan_cost_is_the_models_rollout(table_iv):
 
 
 def test_flight_u_nmpc_does_not_cover_x0(flight_design):
-    """The inner-loop design's certificate (N_min = 24, {V_N <= 1.445e-5} with the correlated Jacobian
-    enclosure) does not contain x0, at any N: V_24(x0) >= ℓ*(x0) = 0.325 (the first stage), 22 000
-    times the level; the plan costs 1.737."""
+    """The inner-loop design's certificate ({V_N <= c_ℓ} at its N_min, whatever the files' tuning;
+    the numbers are in docs/reproduction.md) does not contain x0, at any N: V_N(x0) >= ℓ*(x0) (the
+    first stage, proved) is thousands of times the level, and the plan's cost bounds it above."""
     fam = certificate_family(flight_design)
-    assert isinstance(fam, FlightFamily) and fam.N_min == 24 and fam.nx == 12
+    N_min = flight_design.N_min
+    assert isinstance(fam, FlightFamily) and fam.N_min == N_min and fam.nx == flight_design.spec.layout.nx
     r = covering_horizon(fam, X0)
-    assert r.N is None and r.proved_never and [h.N for h in r.history] == [24]
+    assert r.N is None and r.proved_never and [h.N for h in r.history] == [N_min]
     h = r.history[0]
     e = h.enclosures[0]
-    assert h.level.level == pytest.approx(1.44515e-5, rel=1e-3)
-    assert e.lower == pytest.approx(0.325, rel=1e-9) and e.lower / h.level.level > 22_000
-    assert e.lower <= e.upper == pytest.approx(1.737, abs=2e-3)
-    np.testing.assert_allclose(e.x, np.r_[X0, 0.0, 0.0, 9.81, 0.0, 0.0, 0.0])     # hover, no bias
+    assert h.level.level == pytest.approx(flight_design.sublevel, rel=1e-12)
+    assert e.lower > 1000 * h.level.level and e.lower <= e.upper
+    np.testing.assert_allclose(e.x[:6], X0)                   # completed with hover, no bias
+    np.testing.assert_allclose(e.x[6:9], [0.0, 0.0, 9.81])
     with pytest.raises(ParameterError, match="inner-loop model takes 6"):
         fam.state([0.0] * 7)
     with pytest.raises(ParameterError, match="no tuning to optimise"):

@@ -17,7 +17,7 @@ from ...campaigns.engine import Campaign, Task
 from ...checks import number
 from ...errors import ParameterError
 from ...nmpc.problem import NMPCProblem
-from ...nmpc.reachability import SeparationBound
+from ...nmpc.dual_separation import ProofCheck
 from ..feasibility import FeasibilityOracle, terminal_values, verify_plan
 from .bisection import bisect_radius
 from .geometry import SliceGrid, check_directions, ray_columns, state_columns, state_index, terminal_set_radius
@@ -36,7 +36,9 @@ def feasibility_line(problem: NMPCProblem, psi: float, points, starts: int = 2) 
                      "status": f.method, "margin": f.margin, "seconds": f.seconds, "reason": f.reason,
                      "in_Xf": bool(terminal_values(problem, x, psi) <= problem.delta),
                      "plan": None if f.inputs is None else np.asarray(f.inputs, float).ravel().tolist(),
-                     "h": None if f.h is None else np.asarray(f.h, float).tolist()})
+                     "h": None if f.h is None else np.asarray(f.h, float).tolist(),
+                     "mu": None if f.mu is None else np.asarray(f.mu, float).ravel().tolist(),
+                     "proof": None if f.tree is None else f.tree.to_json()})
     return rows
 
 
@@ -99,14 +101,14 @@ def ray_campaign(problem: NMPCProblem, directions, r_max: float = 2.0, tol: floa
 def cross_check(table: pd.DataFrame, problem: NMPCProblem, grid: SliceGrid | None = None) -> dict:
     """Re-verify every point of an X_N table independently of the oracle: a ``feasible`` row's
     plan re-simulated (inputs in U, x(N) ∈ X_f); an ``infeasible`` row's proof re-evaluated
-    (the separation gap of its direction h > 0); an ``unknown`` row near the boundary (with a
+    (the gap of its direction h — with its multipliers μ for a dual separation proof — > 0); an ``unknown`` row near the boundary (with a
     ``grid``: within two grid cells of a feasible point).  Returns the counts; ``passed`` when
     every point is accounted for."""
     names = problem.model.state_names
     X = table[list(names)].to_numpy(float)
     out = {"points": len(table), "feasible": 0, "feasible_verified": 0, "infeasible": 0, "infeasible_proved": 0,
            "unknown": 0, "unknown_near_boundary": 0, "errors": int((table.get("error", pd.Series([""])) != "").sum())}
-    bounds: dict = {}
+    proofs = ProofCheck(problem)
     for i, row in enumerate(table.itertuples(index=False)):
         v = getattr(row, "verdict", None)
         if not isinstance(v, str):
@@ -117,8 +119,10 @@ def cross_check(table: pd.DataFrame, problem: NMPCProblem, grid: SliceGrid | Non
             U = np.asarray(row.plan, float).reshape(problem.N, problem.model.nu)
             out["feasible_verified"] += verify_plan(problem, X[i], psi, U)[0]
         elif v == "infeasible":
-            b = bounds.setdefault(psi, SeparationBound(problem, psi))
-            out["infeasible_proved"] += b.gap(X[i], np.asarray(row.h, float)) > 0
+            mu, tree = getattr(row, "mu", None), getattr(row, "proof", None)
+            tree = tree if isinstance(tree, str) and tree else None          # (NaN in a table read back)
+            out["infeasible_proved"] += proofs.gap(X[i], psi, None if tree else np.asarray(row.h, float),
+                                                   None if mu is None or np.ndim(mu) == 0 else mu, tree) > 0
     if grid is not None and out["unknown"]:
         ia, ib = (state_index(names, s) for s in grid.states)
         a, b = grid.axes()
