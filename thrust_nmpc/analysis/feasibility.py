@@ -246,7 +246,7 @@ class FeasibilityOracle:
     what makes grid lines and bisections cheap.  Deterministic for a given sequence of states."""
 
     def __init__(self, problem: NMPCProblem, psi: float = 0.0, starts: int = 2, penalty: float = 1e4,
-                 fd_step: float = 1e-6, random_starts: int = 2, branch_nodes: int = 200):
+                 fd_step: float = 1e-6, random_starts: int = 2, branch_nodes: int = 500):
         if not problem.terminal:
             raise ParameterError("FeasibilityOracle applies to NMPC-t problems (u-NMPC is feasible everywhere)")
         _, psi = check_measurement(np.zeros(problem.nx), psi, problem.nx)
