@@ -72,16 +72,19 @@ def test_plan_cost_is_the_models_rollout(table_iv):
 
 
 def test_flight_u_nmpc_does_not_cover_x0(flight_design):
-    """The inner-loop design's certificate (N_min = 24, {V_N <= 7.31e-6}) does not contain x0, at any
-    N: V_24(x0) >= ℓ*(x0) = 0.325 (the first stage), 44 000 times the level; the plan costs 1.737."""
+    """The inner-loop design's certificate (N_min = 24, {V_N <= 8.78e-5} with the directional
+    remainder bound) does not contain x0, at any N: V_24(x0) >= ℓ*(x0) = 0.325 (the first stage),
+    3 700 times the level and 750 times the cap of any certificate around its local controller;
+    the plan costs 1.737."""
     fam = certificate_family(flight_design)
     assert isinstance(fam, FlightFamily) and fam.N_min == 24 and fam.nx == 12
     r = covering_horizon(fam, X0)
     assert r.N is None and r.proved_never and [h.N for h in r.history] == [24]
     h = r.history[0]
     e = h.enclosures[0]
-    assert h.level.level == pytest.approx(7.3106e-6, rel=1e-3)
-    assert e.lower == pytest.approx(0.325, rel=1e-9) and e.lower / h.level.level > 44_000
+    assert h.level.level == pytest.approx(8.779e-5, rel=1e-3)
+    assert e.lower == pytest.approx(0.325, rel=1e-9) and e.lower / h.level.level > 3_700
+    assert e.lower > 750 * fam.design.sublevel_cap
     assert e.lower <= e.upper == pytest.approx(1.737, abs=2e-3)
     np.testing.assert_allclose(e.x, np.r_[X0, 0.0, 0.0, 9.81, 0.0, 0.0, 0.0])     # hover, no bias
     with pytest.raises(ParameterError, match="inner-loop model takes 6"):
