@@ -84,6 +84,7 @@ def test_flight_u_nmpc_does_not_cover_x0(flight_design):
     e = h.enclosures[0]
     assert h.level.level == pytest.approx(flight_design.sublevel, rel=1e-12)
     assert e.lower > 1000 * h.level.level and e.lower <= e.upper
+    assert e.lower > fam.design.sublevel_cap         # beyond any certificate around its local controller
     np.testing.assert_allclose(e.x[:6], X0)                   # completed with hover, no bias
     np.testing.assert_allclose(e.x[6:9], [0.0, 0.0, 9.81])
     with pytest.raises(ParameterError, match="inner-loop model takes 6"):
