@@ -32,6 +32,10 @@ def _random_state(rng, lay, g):
     x = np.r_[rng.normal(0, 0.3, 6), rng.uniform(-0.15, 0.15, 2)]
     if lay.thrust:
         x = np.r_[x, rng.uniform(8, 12)]
+    if lay.rates:
+        x = np.r_[x, rng.normal(0, 0.5, 2)]
+    if lay.setpoint:
+        x = np.r_[x, rng.uniform(8, 12), rng.uniform(-0.15, 0.15, 2)]
     if lay.disturbance:
         x = np.r_[x, rng.normal(0, 0.3, 3)]
     return x
@@ -107,8 +111,9 @@ def test_yaw_equivariance(designs):
     for psi in rng.uniform(-np.pi, np.pi, 5):
         x0 = _random_state(rng, model.layout, 9.81)
         xr = from_yaw_frame(x0, psi)
-        d0 = x0[9:12]
-        xr[9:12] = [np.cos(psi) * d0[0] - np.sin(psi) * d0[1], np.sin(psi) * d0[0] + np.cos(psi) * d0[1], d0[2]]
+        i_d = model.layout.i_disturbance
+        d0 = x0[i_d]
+        xr[i_d] = [np.cos(psi) * d0[0] - np.sin(psi) * d0[1], np.sin(psi) * d0[0] + np.cos(psi) * d0[1], d0[2]]
         u = rng.uniform([8, -0.17, -0.17], [12, 0.17, 0.17])
         np.testing.assert_allclose(model.deviation(xr, psi), model.deviation(x0, 0.0), atol=1e-12)
         np.testing.assert_allclose(model.local_input(xr, psi), model.local_input(x0, 0.0), atol=1e-12)
@@ -125,7 +130,12 @@ def test_pyomo_model_is_the_numpy_model(designs):
     d = designs["experiment-nmpc-t"].design
     pr = NMPCProblem(d)
     model = pr.model
-    x0 = np.r_[0.05, 0.15, -0.1, 0.1, -0.2, 0.05, 0.03, -0.02, 10.0, 0.1, -0.2, 0.15]
+    lay = model.layout
+    x0 = model.x_e.copy()
+    x0[:9] = [0.05, 0.15, -0.1, 0.1, -0.2, 0.05, 0.03, -0.02, 10.0]
+    x0[lay.i_disturbance] = [0.1, -0.2, 0.15]
+    if lay.setpoint:
+        x0[lay.i_setpoint] = [9.9, 0.02, -0.01]
     psi = 0.6
     X, U = model.rollout(x0, psi, pr.N)
     m = build_model(pr, x0, psi)
@@ -134,7 +144,8 @@ def test_pyomo_model_is_the_numpy_model(designs):
     assert max(res) < 1e-12
     E = model.deviation(X, psi)
     Eu = model.input_deviation(X[:-1], U, psi)
-    cost = sum(stage_cost(E[i], Eu[i], pr.Q, pr.R, np.zeros(3)) for i in range(pr.N)) + terminal_cost(E[-1], pr.P)
+    cost = sum(stage_cost(E[i], Eu[i], pr.Q, pr.R, np.zeros(3)) + model.rate_cost(X[i], U[i]) for i in range(pr.N)) \
+        + terminal_cost(E[-1], pr.P)
     assert pyo.value(m.cost) == pytest.approx(cost, rel=1e-12)
 
 
@@ -143,9 +154,9 @@ def test_flight_certificates(designs):
     """Numbers of the packaged flight designs (docs/flight-certificates.md) and their audit."""
     dt = designs["experiment-nmpc-t"].design
     du = designs["experiment-u-nmpc"].design
-    assert dt.binding == "remainder" and 5e-4 < dt.delta < 1e-3 and dt.delta < dt.delta_input
-    assert dt.excess < 0 and dt.linear.vertices == 256 and dt.linear.mu == pytest.approx(0.4989, abs=1e-3)
-    assert du.N_min == 24 and du.alpha > 0 and du.gammas[0] == 1.0
+    assert dt.binding == "remainder" and 3e-4 < dt.delta < 5e-4 and dt.delta < dt.delta_input
+    assert dt.excess < 0 and dt.linear.mu == pytest.approx(1.2549, abs=1e-3)
+    assert du.N_min == 65 == du.spec.N and du.alpha > 0 and du.gammas[0] == 1.0
     assert du.horizon_certified and not dt.horizon_certified        # NMPC-t needs none: its X_f does it
     for d in (dt, du):
         rep = audit_flight_design(d, n_states=300, n_psi=3, n_bias=3)
@@ -229,12 +240,15 @@ def test_certify_cli_on_a_flight_design_loads_no_pyomo(root):
 # ---------------------------------------------------------------- the estimator and the controller
 def test_estimator_finds_the_bias_on_its_own_model(designs):
     """Measurements from the model itself with a constant bias: the estimate converges to it; a
-    measured attitude replaces the reconstructed one."""
-    model = InnerLoopModel.from_design(designs["experiment-nmpc-t"].design)
-    est = StateEstimator(model)
+    measured attitude (the file's estimator: fused, trusted little) moves the reconstructed one
+    towards it, part of the way."""
+    sc = designs["experiment-nmpc-t"]
+    model = InnerLoopModel.from_design(sc.design)
+    est = StateEstimator(model, sc.settings.estimator)
     d_true = np.array([0.2, -0.3, -0.29])
     x = model.x_e.copy()
-    x[9:12] = d_true
+    i_d = model.layout.i_disturbance
+    x[i_d] = d_true
     u = model.target(x, 0.3)[1]
     rng = np.random.default_rng(0)
     for k in range(80):
@@ -243,18 +257,21 @@ def test_estimator_finds_the_bias_on_its_own_model(designs):
         x = model.step(x, u_k, 0.3)
         u = u_k
     xh = est.update(x[:6], 0.3, u)
-    np.testing.assert_allclose(xh[9:12], d_true, atol=2e-3)
+    np.testing.assert_allclose(xh[i_d], d_true, atol=2e-3)
+    before = est.x.copy()
     xm = est.update(np.r_[x[:6], 0.05, -0.04], 0.3, u)
-    assert tuple(xm[6:8]) == (0.05, -0.04)
+    pred = model.step(before, u, 0.3)[6:8]
+    moved = (xm[6:8] - pred) / (np.array([0.05, -0.04]) - pred)
+    assert np.all((moved > 0.01) & (moved < 0.99)), moved
 
 
 def test_controller_from_file_is_the_flight_controller(designs):
-    c = Controller.from_file("experiment-u-nmpc", mode="rebuild")
-    assert isinstance(c.model, InnerLoopModel) and c.model.nx == 12 and c.nx == 6
+    c = Controller.from_file("experiment-u-nmpc")
+    assert isinstance(c.model, InnerLoopModel) and c.model.nx == 15 and c.nx == 6   # p, v, φ, θ, T, s_prev, d
     assert c.settings.delay_steps == 1 and c.pending[0].tolist() == [9.81, 0.0, 0.0]
     u = c.make_step([0, 0.15, -0.1, 0, 0, 0], 0.0)
     assert c.last.action == "mpc" and c.vehicle.contains_input(u)
-    assert c.last.x_solved.shape == (12,) and c.last.x_plan.shape == (25, 12)
+    assert c.last.x_solved.shape == (15,) and c.last.x_plan.shape == (66, 15)
     c.make_step([0, 0.15, -0.1, 0, 0, 0, 0.01, 0.0, 9.81], 0.0)
     with pytest.raises(ParameterError, match=r"lengths \(6, 8, 9\)"):
         c.make_step([0, 0.15, -0.1, 0, 0], 0.0)

@@ -34,7 +34,8 @@ identified time constants (a firmware-style task too).
 the run, at least the last second), residual (max ‖p‖ over the last 2 s), roll/pitch set-point
 reversals (sign changes with > 0.25° on both sides) in the last 6 s, the RMS of the set-points'
 step-to-step change over the last 4 s, inputs in U, computing time per step (median, worst, share
-over Δt).  **Targets** (:data:`TARGETS`, :func:`summary`): NMPC-t <= 2.5 s / u-NMPC <= 3.5 s in
+over Δt), steps flown on the shifted plan after a failed solve (the files' ``on_failure = "shift"``).
+**Targets** (:data:`TARGETS`, :func:`summary`): NMPC-t <= 2.5 s / u-NMPC <= 3.5 s in
 >= 90 % of the runs and <= 4 / 5 s in all; clean residual <= 1 mm and <= 10 reversals; noisy
 residual <= 3 mm and set-point RMS <= 1.5°; the measured attitude never worse than p, v alone by
 more than 0.3 s of convergence or 1 mm of residual.
@@ -52,7 +53,7 @@ import numpy as np
 import pandas as pd
 
 from .. import checks
-from ..errors import ParameterError
+from ..errors import CertificateError, ParameterError
 from .engine import Campaign, Task
 
 FAMILIES = ("own", "rotorpy", "firmware")
@@ -220,6 +221,7 @@ def run_metrics(result, scenario) -> dict:
             "reversals_roll": rev[0], "reversals_pitch": rev[1], "reversals": max(rev),
             "setpoint_rms_roll_deg": rms[0], "setpoint_rms_pitch_deg": rms[1], "setpoint_rms_deg": max(rms),
             "input_violation": input_violation(L[["T", "phi", "theta"]].dropna().to_numpy(), veh),
+            "shifted_steps": int(L["action"].astype(str).str.startswith("shift").sum()),
             "median_ms": float(np.median(ms)) if len(ms) else float("nan"),
             "worst_ms": float(ms.max()) if len(ms) else float("nan"),
             "over_dt_share": rt["over_budget_share"]}
@@ -303,7 +305,8 @@ def _identify_then_fly(cell, controller_file, sc, log_result, base, extra, steps
                 r = _fly(sc_id, cell, measured, noisy, steps)
                 rows.append({**base, **extra, **fit, "variant": "identified", "measurement": MEASUREMENTS[measured],
                              "noise": NOISES[noisy], **run_metrics(r, sc_id), "wall_s": time.perf_counter() - t0})
-    except ParameterError as exc:            # identification refused the log: recorded, not hidden
+    except (ParameterError, CertificateError) as exc:   # identification refused the log, or the identified
+        # model's files cannot be certified with the controllers' tuning: recorded, not hidden
         for measured in (False, True):
             for noisy in (False, True):
                 rows.append({**base, **extra, "variant": "identified", "measurement": MEASUREMENTS[measured],
