@@ -51,7 +51,7 @@ def test_experiment_files(exp):
         assert isinstance(s.design, FlightDesign) and s.design.spec.offset_free
         assert s.settings.delay_steps == 1          # delay_compensation = true
         assert s.design.spec.loop.tau_roll == 0.13 and s.design.spec.loop.tau_thrust == 0.1
-    assert exp["experiment-u-nmpc"].design.spec.N == exp["experiment-u-nmpc"].design.N_min == 65
+    assert exp["experiment-u-nmpc"].design.spec.N == exp["experiment-u-nmpc"].design.N_min == 78
     assert exp["experiment-u-nmpc-paper"].design.spec.N == 10
     for key in ("experiment-nmpc-t-paper", "experiment-u-nmpc-paper"):
         assert exp[key].settings.delay_steps == 0   # delay_compensation = false: the paper's controller

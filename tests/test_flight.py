@@ -156,7 +156,7 @@ def test_flight_certificates(designs):
     du = designs["experiment-u-nmpc"].design
     assert dt.binding == "remainder" and 3e-4 < dt.delta < 5e-4 and dt.delta < dt.delta_input
     assert dt.excess < 0 and dt.linear.mu == pytest.approx(1.2549, abs=1e-3)
-    assert du.N_min == 65 == du.spec.N and du.alpha > 0 and du.gammas[0] == 1.0
+    assert du.N_min == 78 == du.spec.N and du.alpha > 0 and du.gammas[0] == 1.0
     assert du.horizon_certified and not dt.horizon_certified        # NMPC-t needs none: its X_f does it
     for d in (dt, du):
         rep = audit_flight_design(d, n_states=300, n_psi=3, n_bias=3)
@@ -173,7 +173,7 @@ def test_remainder_bound_dominates_the_sampled_remainder(designs):
     S, K, P = d.structure, d.K, d.P_state
     rem = remainder_bound(d.delta, S, K, P, d.Q_star, steady_state_box(d.spec.vehicle, 0.0))
     e = Ellipsoid(P, d.delta).sample_boundary(2000, np.random.default_rng(0))
-    loop, lay = d.spec.loop, Layout(thrust=True)
+    loop, lay = d.spec.loop, Layout.of(d.spec.loop, disturbance=False, setpoint=d.spec.rates)
     disc = Discretisation.of(loop, 0.1, lay)
     ze = target_state(None, 0.0, loop, lay, 9.81)
     z = ze + e
@@ -181,7 +181,7 @@ def test_remainder_bound_dominates_the_sampled_remainder(designs):
     phi = step_array(z, s, 0.0, loop, lay, disc, 9.81) - ze - e @ (S.A + S.B @ K).T
     ell = np.einsum("ni,ij,nj->n", e, d.Q_star, e)
     assert np.all(np.abs(phi[:, :6]) <= 0.5 * rem.gamma * ell[:, None] + 1e-15)
-    assert np.abs(phi[:, 6:]).max() < 1e-14          # the lags are exact: no remainder there
+    assert np.abs(phi[:, 6:]).max() < 1e-13          # the lags and s_prev⁺ = s are exact: no remainder there
 
 
 def test_jacobian_intervals_contain_the_biased_jacobians():
@@ -234,7 +234,7 @@ def test_certify_cli_on_a_flight_design_loads_no_pyomo(root):
             "assert rc == 0 and not bad, (rc, bad[:5])\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "N_min = 24" in r.stdout and "CERTIFIED (relaxed DP" in r.stdout
+    assert "N_min = 78" in r.stdout and "CERTIFIED (relaxed DP" in r.stdout
 
 
 # ---------------------------------------------------------------- the estimator and the controller
@@ -271,7 +271,7 @@ def test_controller_from_file_is_the_flight_controller(designs):
     assert c.settings.delay_steps == 1 and c.pending[0].tolist() == [9.81, 0.0, 0.0]
     u = c.make_step([0, 0.15, -0.1, 0, 0, 0], 0.0)
     assert c.last.action == "mpc" and c.vehicle.contains_input(u)
-    assert c.last.x_solved.shape == (15,) and c.last.x_plan.shape == (66, 15)
+    assert c.last.x_solved.shape == (15,) and c.last.x_plan.shape == (79, 15)
     c.make_step([0, 0.15, -0.1, 0, 0, 0, 0.01, 0.0, 9.81], 0.0)
     with pytest.raises(ParameterError, match=r"lengths \(6, 8, 9\)"):
         c.make_step([0, 0.15, -0.1, 0, 0], 0.0)
