@@ -287,15 +287,18 @@ def _run(sc, steps, **plant):
     return run_closed_loop(sc, options=RunOptions(steps=steps, plant=PlantSettings(**{**base, **plant})))
 
 
-@pytest.mark.parametrize("key,tau", [("experiment-nmpc-t", 0.08), ("experiment-nmpc-t", 0.2), ("experiment-u-nmpc", 0.2)])
-def test_flight_controllers_converge_with_lag_mismatch_and_delay(designs, key, tau):
+@pytest.mark.parametrize("key,tau,limit", [("experiment-nmpc-t", 0.08, 2.5), ("experiment-nmpc-t", 0.2, 3.0),
+                                           ("experiment-u-nmpc", 0.2, 3.5)])
+def test_flight_controllers_converge_with_lag_mismatch_and_delay(designs, key, tau, limit):
     """The controller keeps the file's τ = 0.13 s; the plant's lag is 0.08 or 0.2 s; one-step delay:
-    converges (5 % of ‖p(0)‖ within 2.5 s and stays), no limit cycle, inputs in U (4)."""
+    converges (5 % of ‖p(0)‖ and stays) within the 90 % targets of the robustness matrix (NMPC-t
+    2.5 s, u-NMPC 3.5 s; NMPC-t with a lag 50 % slower than its model 3 s), no limit cycle, inputs in U (4)."""
     sc = designs[key]
-    r = _run(sc, 40, tau_roll=tau, tau_pitch=tau)
+    r = _run(sc, 50, tau_roll=tau, tau_pitch=tau)
     assert r.completed, r.stopped
     p = np.linalg.norm(r.states[:, :3], axis=1)
-    assert np.all(p[25:] <= 0.05 * p[0]) and p[-1] < 2e-3
+    k = int(round(limit / 0.1))
+    assert np.all(p[k:] <= 0.05 * p[0]) and p[-1] < 2e-3
     assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
 
 
@@ -305,10 +308,10 @@ def test_offset_free_removes_the_offset(designs, disturbance):
     offset with offset-free control; the same design without it keeps one."""
     sc = designs["experiment-nmpc-t"]
     mismatch = dict(gain_thrust=0.97) if disturbance == "thrust" else dict(disturbance=(0.0, 0.3, 0.0))
-    r = _run(sc, 60, **mismatch)
-    assert r.completed and np.linalg.norm(r.states[-5:, :3], axis=1).max() < 2e-3
+    r = _run(sc, 80, **mismatch)
+    assert r.completed and np.linalg.norm(r.states[-5:, :3], axis=1).max() < 1e-3
     off = sc.replace(design=certify_flight(sc.design.spec.replace(offset_free=False)))
-    r0 = _run(off, 60, **mismatch)
+    r0 = _run(off, 80, **mismatch)
     assert r0.completed and np.linalg.norm(r0.states[-5:, :3].mean(axis=0)) > 5e-3
     assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
 
@@ -461,3 +464,27 @@ def _rate_design_cached():
         _CACHE["d"] = _rate_design(limit=(3.0, 0.04, 0.04), order=2, omega_roll=12.0, omega_pitch=12.0,
                                    zeta_roll=0.7, zeta_pitch=0.7)
     return _CACHE["d"]
+
+
+@pytest.mark.parametrize("key", ["experiment-nmpc-t", "experiment-u-nmpc"])
+def test_tuned_files_on_a_plant_that_is_not_their_model(designs, key):
+    """The packaged pair on a vehicle whose roll/pitch respond as a second-order loop (ζ = 0.7, 63 %
+    in 0.15 s; the files' model: first order, τ = 0.13 s), one-step delay, Section VI's x0, with
+    p, v only and with the measured attitude (fused by the estimator): the robustness matrix's
+    targets hold (docs/flight-robustness.md) — converged within 2.5 s (NMPC-t) / 3.5 s (u-NMPC),
+    clean residual <= 1 mm and <= 10 set-point reversals, noisy set-point RMS <= 1.5° and residual
+    <= 3 mm, the measured attitude not worse than p, v alone by more than 0.3 s or 1 mm, inputs in U."""
+    from thrust_nmpc.campaigns import flight_matrix as fm
+    sc = designs[key]
+    cell = next(c for c in fm.own_cells() if c.factor == "order 2, ζ 0.7" and c.level == 0.15)
+    runs = {(m, n): fm.run_metrics(fm._fly(sc, cell, m, n, 60), sc) for m, n in ((False, False), (True, False), (True, True))}
+    limit = fm.TARGETS["conv_90_s"][sc.controller]
+    for (measured, noisy), r in runs.items():
+        assert r["completed"] and r["converged"] and r["convergence_s"] <= limit, (measured, noisy, r)
+        assert r["input_violation"] <= 1e-9
+        if noisy:
+            assert r["setpoint_rms_deg"] <= 1.5 and r["residual_m"] <= 3e-3, r
+        else:
+            assert r["residual_m"] <= 1e-3 and r["reversals"] <= 10, r
+    pv, att = runs[(False, False)], runs[(True, False)]
+    assert att["convergence_s"] <= pv["convergence_s"] + 0.3 and att["residual_m"] <= pv["residual_m"] + 1e-3
