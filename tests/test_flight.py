@@ -469,7 +469,7 @@ def _rate_design_cached():
 @pytest.mark.parametrize("key", ["experiment-nmpc-t", "experiment-u-nmpc"])
 def test_tuned_files_on_a_plant_that_is_not_their_model(designs, key):
     """The packaged pair on a vehicle whose roll/pitch respond as a second-order loop (ζ = 0.7, 63 %
-    in 0.15 s; the files' model: first order, τ = 0.13 s), one-step delay, Section VI's x0, with
+    in 0.15 s; the files' model: first order, τ = 0.13 s), one-step delay, Section VI's x0, 8 s, with
     p, v only and with the measured attitude (fused by the estimator): the robustness matrix's
     targets hold (docs/flight-robustness.md) — converged within 2.5 s (NMPC-t) / 3.5 s (u-NMPC),
     clean residual <= 1 mm and <= 10 set-point reversals, noisy set-point RMS <= 1.5° and residual
@@ -477,7 +477,7 @@ def test_tuned_files_on_a_plant_that_is_not_their_model(designs, key):
     from thrust_nmpc.campaigns import flight_matrix as fm
     sc = designs[key]
     cell = next(c for c in fm.own_cells() if c.factor == "order 2, ζ 0.7" and c.level == 0.15)
-    runs = {(m, n): fm.run_metrics(fm._fly(sc, cell, m, n, 60), sc) for m, n in ((False, False), (True, False), (True, True))}
+    runs = {(m, n): fm.run_metrics(fm._fly(sc, cell, m, n, 80), sc) for m, n in ((False, False), (True, False), (True, True))}
     limit = fm.TARGETS["conv_90_s"][sc.controller]
     for (measured, noisy), r in runs.items():
         assert r["completed"] and r["converged"] and r["convergence_s"] <= limit, (measured, noisy, r)

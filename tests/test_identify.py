@@ -341,7 +341,7 @@ def test_header_only_and_blank_cells_exit_2(tmp_path, capsys, text, message):
 
 def test_identify_then_fly_on_a_rotorpy_variant(tmp_path, vehicle):
     """The workflow, light: a closed-loop log on rotorpy with half its attitude gains (u_loc (22),
-    3 s), identify, write the files, fly the identified u-NMPC on the same variant for 1 s.  The
+    3 s), identify, write the files, fly the identified NMPC-t on the same variant for 1 s.  The
     identified time constants are within 20 % (roll) and 5 % (thrust) of the 63 % step times
     measured open loop on the variant."""
     from thrust_nmpc.campaigns.flight_matrix import Cell, step_response_times
@@ -351,10 +351,15 @@ def test_identify_then_fly_on_a_rotorpy_variant(tmp_path, vehicle):
     plant = PlantSettings(kind="rotorpy", rotorpy_params=variant, delay_steps=1)
     log = run_closed_loop(load_scenario("4")[0], [0.1, 0.15, -0.1, 0.0, 0.0, 0.0], RunOptions(steps=30, plant=plant)).log
     report = identify_log(log)
-    files = write_identified(report, tmp_path, scenarios=["experiment-u-nmpc"], source="rotorpy kp/kd x 0.5")
+    # the packaged u-NMPC's relaxed-DP certificate does not hold for this slow loop with the file's tuning
+    # (docs/flight-certificates.md §4): a clear refusal; NMPC-t's terminal ingredients do
+    with pytest.raises(ParameterError, match="cannot be certified as the file is tuned"):
+        write_identified(report, tmp_path / "u", scenarios=["experiment-u-nmpc"], source="rotorpy kp/kd x 0.5")
+    files = write_identified(report, tmp_path, scenarios=["experiment-nmpc-t"], source="rotorpy kp/kd x 0.5")
     measured = step_response_times(Cell("rotorpy", "kp_att & kd_att", 0.5, "", {"rotorpy_params": variant}), vehicle)
     loop = load_scenario(files["scenarios"][0])[0].design.spec.loop
-    assert loop.tau_roll == pytest.approx(measured["t63_roll_s"], rel=0.2)
+    # with the rate-cost designs the fit with dead time is written: its 63 % time is L + τ
+    assert loop.delay_attitude + loop.tau_roll == pytest.approx(measured["t63_roll_s"], rel=0.2)
     assert loop.tau_thrust == pytest.approx(measured["t63_thrust_s"], rel=0.05)
     sc = load_scenario(files["scenarios"][0])[0]
     r = run_closed_loop(sc, options=RunOptions(steps=10, plant=plant))
@@ -378,6 +383,8 @@ def test_second_order_log_writes_order_2_or_says_why(tmp_path):
     loops = [load_scenario(f)[0].design.spec.loop for f in files["scenarios"]]
     if "order" in InnerLoop.__dataclass_fields__ and files["inner_loop"].get("order") == 2:
         assert all(lp.order == 2 and lp.omega_roll == pytest.approx(15.4, rel=1e-3) for lp in loops)
-    else:
-        assert all(lp.tau_roll == pytest.approx(report.axes["roll"].first.tau, abs=1e-4) for lp in loops)
+    else:       # the first-order fit, with its dead time when every design has a rate cost (the packaged pair)
+        roll = report.axes["roll"]
+        fit = roll.first_delay if "delay_attitude" in files["inner_loop"] else roll.first
+        assert all(lp.tau_roll == pytest.approx(fit.tau, abs=1e-4) for lp in loops)
         assert any("second-order" in n for n in files["notes"])
