@@ -27,12 +27,23 @@ def p1():
     return NMPCProblem(load_scenario("1")[0].design)
 
 
+def _untuned(sc, Q_p, R, N, kappa):
+    """The experiment file's scenario with its design and settings as they were before the
+    robustness tuning (no set-point rate cost: 12 states; cyipopt, the default estimator) — the
+    design these region tests were written and checked for."""
+    from thrust_nmpc.certificates.flight import certify_flight
+    spec = sc.design.spec.replace(Q_state=np.diag([Q_p] * 3 + [1.0] * 3 + [0.1, 0.1, 0.01]), R=R, N=N, kappa=kappa,
+                                  rate_weight=np.zeros((3, 3)))
+    return sc.replace(design=certify_flight(spec)).with_settings(solver="cyipopt", on_failure="raise", restarts=2,
+                                                                 estimator={})
+
+
 @pytest.fixture(scope="module")
 def flight():
     """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario."""
-    t = load_scenario(scenario_path("experiment-nmpc-t"))[0]
-    return SimpleNamespace(problem=NMPCProblem(t.design), scenario_t=t,
-                           scenario_u=load_scenario(scenario_path("experiment-u-nmpc"))[0])
+    t = _untuned(load_scenario(scenario_path("experiment-nmpc-t"))[0], 10.0, 0.1, 8, 2.0)
+    u = _untuned(load_scenario(scenario_path("experiment-u-nmpc"))[0], 10.0, 0.01, 24, 1.3)
+    return SimpleNamespace(problem=NMPCProblem(t.design), scenario_t=t, scenario_u=u)
 
 
 def test_oracle_agrees_with_the_reference_classification(p1):
