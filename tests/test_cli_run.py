@@ -335,7 +335,7 @@ def test_the_sweep_runs_with_the_command_lines_settings(tmp_path, capsys, monkey
 
     monkeypatch.setattr(robustness, "run_closed_loop", spy)
     rc, _, err = cli(capsys, "run", "experiment", "--sweep", "--steps", 4, "--out", tmp_path, "--mode",
-                     "persistent", "--solver-option", "tol=1e-8", "--on-failure", "shift")
+                     "persistent", "--solver", "cyipopt", "--solver-option", "tol=1e-8", "--on-failure", "shift")
     assert rc == 0, err
     assert len(threads_campaign) == 1 and len(threads_campaign[0].tasks) == 2 and len(seen) == 2
     for settings, steps in seen:

@@ -11,7 +11,7 @@ from scipy.linalg import expm
 from scipy.optimize import minimize
 
 from thrust_nmpc.analysis.feasibility import FeasibilityOracle, verify_plan
-from thrust_nmpc.io import load_scenario, scenario_path
+from thrust_nmpc.io import load_scenario
 from thrust_nmpc.model.dynamics import acceleration_array
 from thrust_nmpc.nmpc import NMPCProblem
 from thrust_nmpc.nmpc.dual_separation import (DualSeparation, ProofCheck, horizon_structure, horizon_structure_of,
@@ -24,8 +24,8 @@ PROVED = (0.36, -0.15)
 
 
 @pytest.fixture(scope="module")
-def flight():
-    pr = NMPCProblem(load_scenario(scenario_path("experiment-nmpc-t"))[0].design)
+def flight(flight_reference):
+    pr = flight_reference.problem                # conftest: the design before the files' robustness tuning
     return SimpleNamespace(problem=pr, dual=DualSeparation(pr, 0.0))
 
 

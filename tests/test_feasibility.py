@@ -69,9 +69,8 @@ def test_classify_feasibility_proves_5_m_outside_x_n():
 
 # ---------------------------------------------------------------- the flight (inner-loop) model
 @pytest.fixture(scope="module")
-def flight():
-    from thrust_nmpc.io import scenario_path
-    return NMPCProblem(load_scenario(scenario_path("experiment-nmpc-t"))[0].design)
+def flight(flight_reference):
+    return flight_reference.problem             # conftest: the design before the files' robustness tuning
 
 
 def _flight_state(pr, y, vy):

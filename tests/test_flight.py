@@ -32,6 +32,10 @@ def _random_state(rng, lay, g):
     x = np.r_[rng.normal(0, 0.3, 6), rng.uniform(-0.15, 0.15, 2)]
     if lay.thrust:
         x = np.r_[x, rng.uniform(8, 12)]
+    if lay.rates:
+        x = np.r_[x, rng.normal(0, 0.5, 2)]
+    if lay.setpoint:
+        x = np.r_[x, rng.uniform(8, 12), rng.uniform(-0.15, 0.15, 2)]
     if lay.disturbance:
         x = np.r_[x, rng.normal(0, 0.3, 3)]
     return x
@@ -107,8 +111,9 @@ def test_yaw_equivariance(designs):
     for psi in rng.uniform(-np.pi, np.pi, 5):
         x0 = _random_state(rng, model.layout, 9.81)
         xr = from_yaw_frame(x0, psi)
-        d0 = x0[9:12]
-        xr[9:12] = [np.cos(psi) * d0[0] - np.sin(psi) * d0[1], np.sin(psi) * d0[0] + np.cos(psi) * d0[1], d0[2]]
+        i_d = model.layout.i_disturbance
+        d0 = x0[i_d]
+        xr[i_d] = [np.cos(psi) * d0[0] - np.sin(psi) * d0[1], np.sin(psi) * d0[0] + np.cos(psi) * d0[1], d0[2]]
         u = rng.uniform([8, -0.17, -0.17], [12, 0.17, 0.17])
         np.testing.assert_allclose(model.deviation(xr, psi), model.deviation(x0, 0.0), atol=1e-12)
         np.testing.assert_allclose(model.local_input(xr, psi), model.local_input(x0, 0.0), atol=1e-12)
@@ -125,7 +130,12 @@ def test_pyomo_model_is_the_numpy_model(designs):
     d = designs["experiment-nmpc-t"].design
     pr = NMPCProblem(d)
     model = pr.model
-    x0 = np.r_[0.05, 0.15, -0.1, 0.1, -0.2, 0.05, 0.03, -0.02, 10.0, 0.1, -0.2, 0.15]
+    lay = model.layout
+    x0 = model.x_e.copy()
+    x0[:9] = [0.05, 0.15, -0.1, 0.1, -0.2, 0.05, 0.03, -0.02, 10.0]
+    x0[lay.i_disturbance] = [0.1, -0.2, 0.15]
+    if lay.setpoint:
+        x0[lay.i_setpoint] = [9.9, 0.02, -0.01]
     psi = 0.6
     X, U = model.rollout(x0, psi, pr.N)
     m = build_model(pr, x0, psi)
@@ -134,7 +144,8 @@ def test_pyomo_model_is_the_numpy_model(designs):
     assert max(res) < 1e-12
     E = model.deviation(X, psi)
     Eu = model.input_deviation(X[:-1], U, psi)
-    cost = sum(stage_cost(E[i], Eu[i], pr.Q, pr.R, np.zeros(3)) for i in range(pr.N)) + terminal_cost(E[-1], pr.P)
+    cost = sum(stage_cost(E[i], Eu[i], pr.Q, pr.R, np.zeros(3)) + model.rate_cost(X[i], U[i]) for i in range(pr.N)) \
+        + terminal_cost(E[-1], pr.P)
     assert pyo.value(m.cost) == pytest.approx(cost, rel=1e-12)
 
 
@@ -145,6 +156,7 @@ def test_flight_certificates(designs):
     bias range the linear margin is exactly κ − 1."""
     dt = designs["experiment-nmpc-t"].design
     du = designs["experiment-u-nmpc"].design
+    assert du.N_min <= du.spec.N and du.horizon_certified and not dt.horizon_certified   # NMPC-t: its X_f
     for d in (dt, du):
         assert d.excess <= -1e-9 and 0 < d.delta <= d.delta_input and 0 < d.linear.mu <= d.spec.kappa - 1 + 1e-9
         assert d.remainder.cross_term(d.linear.g) <= d.remainder.gamma @ d.linear.g
@@ -196,7 +208,7 @@ def test_sublevel_cap_of_the_local_controller(designs):
     assert d.sublevel <= cap
     x0 = np.zeros(d.spec.layout.nz)
     x0[1:3] = [0.15, -0.1]
-    assert x0 @ Ql @ x0 > 100 * cap
+    assert x0 @ Ql @ x0 > 10 * cap                    # 35x for today's files (docs/flight-certificates.md)
 
 
 def test_remainder_bound_dominates_the_sampled_remainder(designs):
@@ -332,19 +344,21 @@ def test_certify_cli_on_a_flight_design_loads_no_pyomo(root):
             "assert rc == 0 and not bad, (rc, bad[:5])\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "N_min = 24" in r.stdout and "CERTIFIED (relaxed DP" in r.stdout
+    assert "N_min = 78" in r.stdout and "CERTIFIED (relaxed DP" in r.stdout
 
 
 # ---------------------------------------------------------------- the estimator and the controller
 def test_estimator_finds_the_bias_on_its_own_model(designs):
     """Measurements from the model itself with a constant bias: the estimate converges to it; a
-    measured attitude is ignored when the model's response is trusted (attitude_process_std = 0)
-    and pulls the estimate toward it when fused."""
-    model = InnerLoopModel.from_design(designs["experiment-nmpc-t"].design)
-    est = StateEstimator(model)
+    measured attitude (the file's estimator: fused, trusted little) moves the reconstructed one
+    towards it, part of the way."""
+    sc = designs["experiment-nmpc-t"]
+    model = InnerLoopModel.from_design(sc.design)
+    est = StateEstimator(model, sc.settings.estimator)
     d_true = np.array([0.2, -0.3, -0.29])
     x = model.x_e.copy()
-    x[9:12] = d_true
+    i_d = model.layout.i_disturbance
+    x[i_d] = d_true
     u = model.target(x, 0.3)[1]
     rng = np.random.default_rng(0)
     for k in range(80):
@@ -353,25 +367,21 @@ def test_estimator_finds_the_bias_on_its_own_model(designs):
         x = model.step(x, u_k, 0.3)
         u = u_k
     xh = est.update(x[:6], 0.3, u)
-    np.testing.assert_allclose(xh[9:12], d_true, atol=2e-3)
-    import copy
-    twin = copy.deepcopy(est)
+    np.testing.assert_allclose(xh[i_d], d_true, atol=2e-3)
+    before = est.x.copy()
     xm = est.update(np.r_[x[:6], 0.05, -0.04], 0.3, u)
-    np.testing.assert_allclose(xm, twin.update(x[:6], 0.3, u), atol=1e-12)   # process std 0: the model is trusted
-    fused = StateEstimator(model, {"attitude_process_std": 0.02})              # fusion: docs of nmpc/estimator.py
-    for k in range(5):
-        xf = fused.update(np.r_[x[:6], x[6:8]], 0.3, u)
-    xf = fused.update(np.r_[x[:6], 0.05, -0.04], 0.3, u)
-    assert np.all(np.abs(xf[6:8] - [0.05, -0.04]) < np.abs(xm[6:8] - [0.05, -0.04]))
+    pred = model.step(before, u, 0.3)[6:8]
+    moved = (xm[6:8] - pred) / (np.array([0.05, -0.04]) - pred)
+    assert np.all((moved > 0.01) & (moved < 0.99)), moved
 
 
 def test_controller_from_file_is_the_flight_controller(designs):
-    c = Controller.from_file("experiment-u-nmpc", mode="rebuild")
-    assert isinstance(c.model, InnerLoopModel) and c.model.nx == 12 and c.nx == 6
+    c = Controller.from_file("experiment-u-nmpc")
+    assert isinstance(c.model, InnerLoopModel) and c.model.nx == 15 and c.nx == 6   # p, v, φ, θ, T, s_prev, d
     assert c.settings.delay_steps == 1 and c.pending[0].tolist() == [9.81, 0.0, 0.0]
     u = c.make_step([0, 0.15, -0.1, 0, 0, 0], 0.0)
     assert c.last.action == "mpc" and c.vehicle.contains_input(u)
-    assert c.last.x_solved.shape == (12,) and c.last.x_plan.shape == (25, 12)
+    assert c.last.x_solved.shape == (15,) and c.last.x_plan.shape == (79, 15)
     c.make_step([0, 0.15, -0.1, 0, 0, 0, 0.01, 0.0, 9.81], 0.0)
     with pytest.raises(ParameterError, match=r"lengths \(6, 8, 9\)"):
         c.make_step([0, 0.15, -0.1, 0, 0], 0.0)
@@ -387,15 +397,18 @@ def _run(sc, steps, **plant):
     return run_closed_loop(sc, options=RunOptions(steps=steps, plant=PlantSettings(**{**base, **plant})))
 
 
-@pytest.mark.parametrize("key,tau", [("experiment-nmpc-t", 0.08), ("experiment-nmpc-t", 0.2), ("experiment-u-nmpc", 0.2)])
-def test_flight_controllers_converge_with_lag_mismatch_and_delay(designs, key, tau):
+@pytest.mark.parametrize("key,tau,limit", [("experiment-nmpc-t", 0.08, 2.5), ("experiment-nmpc-t", 0.2, 3.0),
+                                           ("experiment-u-nmpc", 0.2, 3.5)])
+def test_flight_controllers_converge_with_lag_mismatch_and_delay(designs, key, tau, limit):
     """The controller keeps the file's τ = 0.13 s; the plant's lag is 0.08 or 0.2 s; one-step delay:
-    converges (5 % of ‖p(0)‖ within 2.5 s and stays), no limit cycle, inputs in U (4)."""
+    converges (5 % of ‖p(0)‖ and stays) within the 90 % targets of the robustness matrix (NMPC-t
+    2.5 s, u-NMPC 3.5 s; NMPC-t with a lag 50 % slower than its model 3 s), no limit cycle, inputs in U (4)."""
     sc = designs[key]
-    r = _run(sc, 40, tau_roll=tau, tau_pitch=tau)
+    r = _run(sc, 50, tau_roll=tau, tau_pitch=tau)
     assert r.completed, r.stopped
     p = np.linalg.norm(r.states[:, :3], axis=1)
-    assert np.all(p[25:] <= 0.05 * p[0]) and p[-1] < 2e-3
+    k = int(round(limit / 0.1))
+    assert np.all(p[k:] <= 0.05 * p[0]) and p[-1] < 2e-3
     assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
 
 
@@ -405,10 +418,10 @@ def test_offset_free_removes_the_offset(designs, disturbance):
     offset with offset-free control; the same design without it keeps one."""
     sc = designs["experiment-nmpc-t"]
     mismatch = dict(gain_thrust=0.97) if disturbance == "thrust" else dict(disturbance=(0.0, 0.3, 0.0))
-    r = _run(sc, 60, **mismatch)
-    assert r.completed and np.linalg.norm(r.states[-5:, :3], axis=1).max() < 2e-3
+    r = _run(sc, 80, **mismatch)
+    assert r.completed and np.linalg.norm(r.states[-5:, :3], axis=1).max() < 1e-3
     off = sc.replace(design=certify_flight(sc.design.spec.replace(offset_free=False)))
-    r0 = _run(off, 60, **mismatch)
+    r0 = _run(off, 80, **mismatch)
     assert r0.completed and np.linalg.norm(r0.states[-5:, :3].mean(axis=0)) > 5e-3
     assert sc.design.spec.vehicle.contains_input(r.inputs, tol=1e-9).all()
 
@@ -561,3 +574,27 @@ def _rate_design_cached():
         _CACHE["d"] = _rate_design(limit=(3.0, 0.04, 0.04), order=2, omega_roll=12.0, omega_pitch=12.0,
                                    zeta_roll=0.7, zeta_pitch=0.7)
     return _CACHE["d"]
+
+
+@pytest.mark.parametrize("key", ["experiment-nmpc-t", "experiment-u-nmpc"])
+def test_tuned_files_on_a_plant_that_is_not_their_model(designs, key):
+    """The packaged pair on a vehicle whose roll/pitch respond as a second-order loop (ζ = 0.7, 63 %
+    in 0.15 s; the files' model: first order, τ = 0.13 s), one-step delay, Section VI's x0, 8 s, with
+    p, v only and with the measured attitude (fused by the estimator): the robustness matrix's
+    targets hold (docs/flight-robustness.md) — converged within 2.5 s (NMPC-t) / 3.5 s (u-NMPC),
+    clean residual <= 1 mm and <= 10 set-point reversals, noisy set-point RMS <= 1.5° and residual
+    <= 3 mm, the measured attitude not worse than p, v alone by more than 0.3 s or 1 mm, inputs in U."""
+    from thrust_nmpc.campaigns import flight_matrix as fm
+    sc = designs[key]
+    cell = next(c for c in fm.own_cells() if c.factor == "order 2, ζ 0.7" and c.level == 0.15)
+    runs = {(m, n): fm.run_metrics(fm._fly(sc, cell, m, n, 80), sc) for m, n in ((False, False), (True, False), (True, True))}
+    limit = fm.TARGETS["conv_90_s"][sc.controller]
+    for (measured, noisy), r in runs.items():
+        assert r["completed"] and r["converged"] and r["convergence_s"] <= limit, (measured, noisy, r)
+        assert r["input_violation"] <= 1e-9
+        if noisy:
+            assert r["setpoint_rms_deg"] <= 1.5 and r["residual_m"] <= 3e-3, r
+        else:
+            assert r["residual_m"] <= 1e-3 and r["reversals"] <= 10, r
+    pv, att = runs[(False, False)], runs[(True, False)]
+    assert att["convergence_s"] <= pv["convergence_s"] + 0.3 and att["residual_m"] <= pv["residual_m"] + 1e-3

@@ -1,22 +1,20 @@
 """Certified regions of u-NMPC (``thrust_nmpc/analysis/regions/certified.py``): the certified sets
 of the horizon certificates, membership by the multistart value of V_N."""
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from thrust_nmpc.analysis import regions as R
 from thrust_nmpc.errors import ParameterError
-from thrust_nmpc.io import load_scenario, scenario_path
+from thrust_nmpc.io import load_scenario
 from thrust_nmpc.nmpc import NMPCProblem
 
 
 @pytest.fixture(scope="module")
-def flight():
-    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario."""
-    t = load_scenario(scenario_path("experiment-nmpc-t"))[0]
-    return SimpleNamespace(problem=NMPCProblem(t.design), scenario_t=t,
-                           scenario_u=load_scenario(scenario_path("experiment-u-nmpc"))[0])
+def flight(flight_reference):
+    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario
+    (conftest: the designs before the files' robustness tuning)."""
+    return flight_reference
 
 def test_certified_sets_of_the_horizon_certificates(flight):
     """Table IV's growth certificate: N = 10 not certified, N_min = 12 with c_ℓ = 1.3746; the

@@ -1,23 +1,20 @@
 """Empirical regions of attraction (``thrust_nmpc/analysis/regions/empirical.py``): closed loops on
 the region plant (controller reuse, early settling, the fallback solve path), u_loc's region, the
 settling window checked against the run's length."""
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from thrust_nmpc.analysis import regions as R
 from thrust_nmpc.errors import ParameterError
-from thrust_nmpc.io import load_scenario, scenario_path
-from thrust_nmpc.nmpc import NMPCProblem
+from thrust_nmpc.io import load_scenario
 
 
 @pytest.fixture(scope="module")
-def flight():
-    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario."""
-    t = load_scenario(scenario_path("experiment-nmpc-t"))[0]
-    return SimpleNamespace(problem=NMPCProblem(t.design), scenario_t=t,
-                           scenario_u=load_scenario(scenario_path("experiment-u-nmpc"))[0])
+def flight(flight_reference):
+    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario
+    (conftest: the designs before the files' robustness tuning)."""
+    return flight_reference
 
 def test_region_plant_is_the_prediction_model(flight):
     """Paper designs: the nominal model (1); the flight designs: the simulated vehicle with the

@@ -12,7 +12,7 @@ import pytest
 
 from thrust_nmpc.analysis import regions as R
 from thrust_nmpc.certificates.design_kind import CertifiedDesign
-from thrust_nmpc.io import load_scenario, scenario_path
+from thrust_nmpc.io import load_scenario
 from thrust_nmpc.nmpc import NMPCProblem
 from thrust_nmpc.analysis.feasibility import FeasibilityOracle, terminal_values, verify_plan
 from thrust_nmpc.nmpc.prediction import PredictionModel, TranslationalModel
@@ -24,11 +24,10 @@ def p1():
     return NMPCProblem(load_scenario("1")[0].design)
 
 @pytest.fixture(scope="module")
-def flight():
-    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario."""
-    t = load_scenario(scenario_path("experiment-nmpc-t"))[0]
-    return SimpleNamespace(problem=NMPCProblem(t.design), scenario_t=t,
-                           scenario_u=load_scenario(scenario_path("experiment-u-nmpc"))[0])
+def flight(flight_reference):
+    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario
+    (conftest: the designs before the files' robustness tuning)."""
+    return flight_reference
 
 def test_oracle_agrees_with_the_reference_classification(p1):
     """The verdicts test_feasibility checks for classify_feasibility (the reference)."""

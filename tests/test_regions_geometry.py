@@ -1,22 +1,18 @@
 """The geometry of the region campaigns (``thrust_nmpc/analysis/regions/geometry.py``): X_f along
 directions of the augmented flight state, slice grids and directions checked."""
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from thrust_nmpc.analysis import regions as R
 from thrust_nmpc.errors import ParameterError
-from thrust_nmpc.io import load_scenario, scenario_path
-from thrust_nmpc.nmpc import NMPCProblem
 
 
 @pytest.fixture(scope="module")
-def flight():
-    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario."""
-    t = load_scenario(scenario_path("experiment-nmpc-t"))[0]
-    return SimpleNamespace(problem=NMPCProblem(t.design), scenario_t=t,
-                           scenario_u=load_scenario(scenario_path("experiment-u-nmpc"))[0])
+def flight(flight_reference):
+    """The flight NMPC-t problem (12 states: p, v, φ, θ, T, bias) and the flight u-NMPC scenario
+    (conftest: the designs before the files' robustness tuning)."""
+    return flight_reference
 
 def test_flight_rays_live_on_the_translational_states(flight):
     """Rays over x..vz embedded in the 12-state model: X_f's radius along y is the one of its
