@@ -14,8 +14,8 @@ Two parts, for ``experiment-u-nmpc`` and ``experiment-nmpc-t``:
    set-point of x_k sent at t_{k+1}.  Convergence = the first t after which ‖p‖ stays within 5 % of
    ‖p(0)‖ (``thrust_nmpc.simulation.metrics.convergence_time``).
 2. **Timing with one competing process** (a CPU-bound busy loop started by this script), the files'
-   measurement noise, for the solvers ``cyipopt`` (the files' default, persistent), ``casadi_ipopt``
-   and ``casadi_sqp`` (persistent), every step measured (the flight is not ended after consecutive
+   measurement noise, for the file's own solver (``casadi_sqp`` for the flight files, persistent),
+   and ``cyipopt`` and ``casadi_ipopt`` beside it (persistent), every step measured (the flight is not ended after consecutive
    misses, as ``thrust-nmpc fly`` would: the misses are counted): period jitter (|send-to-send interval − Δt|) p50/p99/max,
    measurement age p50/p99, solve time p50/p99/max and deadline misses, and the convergence and
    residual motion of the noisy runs beside the lock-step one's.
@@ -106,7 +106,6 @@ def main(argv=None) -> int:
                     help="simulation: the simulated vehicle's own time, at most --clock-scale times real time and "
                          "slower on a busy machine (the closed loop is then comparable, no timing number is real)")
     args = ap.parse_args(argv)
-    solvers = args.solvers or (["cyipopt"] if args.quick else list(SOLVERS))
     load0 = os.getloadavg()
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     conv_rows, timing_rows = [], []
@@ -120,6 +119,8 @@ def main(argv=None) -> int:
                      sim_clock=args.sim_clock)
         c_ls, c_sil = convergence_time(ls_clean), convergence_time(r)
         conv_rows.append((name, sc.settings.solver, c_ls, c_sil, c_sil - c_ls, r.outcome, r.stats.get("deadline_misses")))
+        solvers = args.solvers or ([sc.settings.solver] if args.quick else
+                                   list(dict.fromkeys([sc.settings.solver, *SOLVERS])))
         competitor = None
         if not args.quick:
             competitor = subprocess.Popen([sys.executable, "-c", "while True: pass"])
