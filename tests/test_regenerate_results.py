@@ -20,7 +20,7 @@ def test_every_part_is_listed_with_its_command():
     assert r.returncode == 0
     for part in regen.PARTS:
         assert part.name in r.stdout
-    assert "run all --mode rebuild" in r.stdout and "tune tables" in r.stdout and "run experiment --sweep" in r.stdout
+    assert "run all --mode rebuild" in r.stdout and "tune tables" in r.stdout and "run experiment --sweep" in r.stdout and "sweep" in r.stdout
 
 
 def test_quick_runs_are_never_written_into_results():

@@ -15,10 +15,11 @@ folders' manifests (``thrust_nmpc-manifest.json``) and the campaign parts a comm
 Default parts (about 10-20 minutes on 2 cores): ``tables`` (Tables I-II, Figures 1-2),
 ``scenarios`` (Table V and Figures 3-6 in rebuild mode, the paper's way, so that the computing
 times compare with Table V's; docs/reproduction.md), ``experiment`` (Section VII in simulation with
-the flight controllers, Figures 7-9, the robustness sweep), ``compensated`` (the same with the
+the flight controllers, Figures 7-9), ``compensated`` (the same with the
 paper's controllers too, predicting through the delay), ``flight-experiment`` (the flight and the
 paper's controllers side by side), ``rotorpy-experiment`` (Figures 7-9 on rotorpy's Crazyflie).
-``--with-heavy`` adds the benchmark scripts whose outputs are committed: ``flight-robustness``
+``--with-heavy`` adds ``sweep`` (the experiment's robustness sweep) and the benchmark scripts whose
+outputs are committed: ``flight-robustness``
 (benchmarks/flight_matrix.py), ``rotorpy`` (tools/rotorpy_results.py),
 ``stress`` (benchmarks/stress.py) and ``regions`` (benchmarks/regions.sh: several hours).  The
 timing benchmarks (``results/benchmark.md``, ``results/ipopt_linear_solver.txt``) are measured on a
@@ -59,19 +60,21 @@ class Part:
     quick: list | None = None      # --quick: these arguments ([]: the command as it is; None: not run)
     heavy: bool = False
     what: str = ""
+    results_codes: tuple = (0,)    # exit codes whose outputs are the results (run: 1 = a run stopped, recorded)
 
 
 PARTS = [
     Part("tables", "", CLI + ["tune", "tables", "--out", "{out}"], quick=[], what="Tables I-II, Figures 1-2"),
     Part("scenarios", "", CLI + ["run", "all", "--mode", "rebuild", "--out", "{out}", "--quiet"],
          quick=["--steps", "3"], what="Table V, Figures 3-6 (rebuild mode: the paper's way, for its timings)"),
-    Part("experiment", "", CLI + ["run", "experiment", "--sweep", "--out", "{out}", "--quiet"],
-         quick=["--steps", "3"], what="Section VII in simulation, Figures 7-9, robustness sweep"),
+    Part("experiment", "", CLI + ["run", "experiment", "--out", "{out}", "--quiet"],
+         quick=["--steps", "3"], what="Section VII in simulation, Figures 7-9"),
     Part("compensated", "experiment-compensated",
          CLI + ["run", "experiment", "--paper", "--delay-compensation", "--out", "{out}", "--quiet"],
          quick=["--steps", "3"], what="the same, the paper's controllers predicting through the delay"),
     Part("flight-experiment", "flight/experiment", CLI + ["run", "experiment", "--paper", "--out", "{out}", "--quiet"],
-         quick=["--steps", "3"], what="the flight and the paper's controllers on the same plant"),
+         quick=["--steps", "3"], what="the flight and the paper's controllers on the same plant",
+         results_codes=(0, 1)),        # the paper's NMPC-t stops (infeasible) on this plant: that is the result
     Part("rotorpy-experiment", "experiment-rotorpy",
          CLI + ["run", "experiment", "--plant", "rotorpy", "--out", "{out}", "--quiet"], quick=["--steps", "3"],
          what="Figures 7-9 on rotorpy's Crazyflie"),
@@ -79,6 +82,8 @@ PARTS = [
                                    "--workers", "2", "--out", "{out}", "--store", "{out}/flight-matrix-store"],
          quick=["--quick"], heavy=True,
          what="the robustness matrix: own plant, rotorpy and firmware-style families, identify-then-fly"),
+    Part("sweep", "", CLI + ["run", "experiment", "--sweep", "--out", "{out}", "--quiet"], quick=["--steps", "3"],
+         heavy=True, what="the robustness sweep of the experiment (38 points x 2 controllers: about an hour on 2 cores)"),
     Part("rotorpy", "", [PY, "tools/rotorpy_results.py", "--out", "{out}"], quick=["--only", "inner"], heavy=True,
          what="rotorpy's inner loop and the paper's controllers on it"),
     Part("stress", "", [PY, "benchmarks/stress.py", "--states", "1000", "--out", "{out}/stress.md"],
@@ -158,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{part.name}] {' '.join(cmd)}", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
             rc = subprocess.call(cmd, cwd=ROOT)
-            if rc != 0:
+            if rc not in part.results_codes:
                 print(f"[{part.name}] FAILED (exit {rc}); {out / part.dest} left as it was", file=sys.stderr)
                 failed.append(part.name)
                 if rc == 130:
