@@ -19,7 +19,7 @@ from thrust_nmpc.crazyflie import conventions as cv
 from thrust_nmpc.crazyflie.config import load_crazyflie_config
 from thrust_nmpc.crazyflie.sim_link import LinkQuality, SimulatedLink
 from thrust_nmpc.crazyflie.simulator import SimFault, SimParams
-from thrust_nmpc.io.scenarios import load_scenario
+from thrust_nmpc.io.scenario_files import load_scenario
 from thrust_nmpc.realtime.clock import Clock, SimulationClock
 from thrust_nmpc.station.flight import FlightController, FlightOptions, fly
 from thrust_nmpc.station.supervisor import SafetyLimits

@@ -705,7 +705,7 @@ def _horizon(path: Path, text, max_factor: int = 3) -> tuple[int | None, str]:
     whose first step from x0 solves (the file's rule: "the shortest horizon feasible from x0 with
     the lags and the delay"), at most ``max_factor`` times the file's; ``text(extra_lines)`` is the
     file's text with lines added to its ``[design]`` table.  (None, "") keeps the file's."""
-    from ..io.scenarios import load_scenario
+    from ..io.scenario_files import load_scenario
     sc = load_scenario(path)[0]
     N = sc.design.spec.N
     if sc.design.spec.scheme == "u-nmpc":
@@ -787,7 +787,7 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
     values, "horizons": {...}, "notes": [...]}``."""
     from ..io.designs import load_vehicle
     from ..io.resources import locate
-    from ..io.scenarios import load_scenario, scenario_path
+    from ..io.scenario_files import load_scenario, scenario_path
     from ..io.toml_files import read_toml
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -250,7 +250,7 @@ def step_response_times(cell: Cell, vehicle, sample_s: float = 0.01, duration_s:
 
 # ---------------------------------------------------------------- one task: one cell, one controller
 def _scenario(path: str):
-    from ..io.scenarios import load_scenario
+    from ..io.scenario_files import load_scenario
     from .cache import worker_cached
     return worker_cached("matrix-scenario", str(path), lambda: load_scenario(path)[0], size=8)
 
