@@ -225,14 +225,15 @@ def test_paper_model_has_a_direct_structure():
 
 # ---------------------------------------------------------------- bisection of the set-points
 def test_branch_and_bound_proves_the_band_next_to_the_boundary(flight):
-    """y = 0.24 m at rest: the dual separation alone cannot prove it, its bisection can; the tree
+    """y = 0.26 m at rest (0.28 m is proved without bisection): the dual separation alone cannot
+    prove it, its bisection can (15 boxes; 0.24 m needs ~475, the same checks at 8 times the cost); the tree
     re-walks to a positive gap; no plan reaches X_f from many starts; a tampered tree (one leaf's
     multipliers dropped, a leaf removed, a split moved outside its box) or the tree moved to a
     feasible state (y = 0.2 m, with a verified plan) fails."""
     from thrust_nmpc.nmpc.dual_separation import BranchProof, branch_and_bound, branch_gap
     from thrust_nmpc.nmpc.lifted_phase1 import LiftedPhase1
     pr, ds = flight.problem, flight.dual
-    x0 = _state(pr, 0.24, 0.0)
+    x0 = _state(pr, 0.26, 0.0)
     assert not ds.search(x0).proven
     t = branch_and_bound(ds, x0, max_nodes=600)
     assert t is not None and t.leaves > 1 and t.min_gap > 0 and "boxes" in t.explain()
