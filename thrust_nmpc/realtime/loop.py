@@ -35,6 +35,7 @@ and the misses.  Times come from the loop's clock (:mod:`.clock`).
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import queue
@@ -174,6 +175,8 @@ class RealTimeLoop:
         prev_switch = sys.getswitchinterval()
         if self.switch_interval_s:      # the loop's thread gets the GIL back quickly from the worker
             sys.setswitchinterval(self.switch_interval_s)
+        gc.freeze()                     # what exists now (solvers, models) is never scanned again:
+        #                                 no full collection over it pauses a tick
         dt = self.period
         start = self.clock.now() if t0 is None else t0
         outbox = None                   # (k, command) to send at the next tick ("next")
@@ -235,6 +238,7 @@ class RealTimeLoop:
             reason = str(exc)
         finally:
             sys.setswitchinterval(prev_switch)
+            gc.unfreeze()
             worker.close()
         if pending is not None and (pending[2].is_set() or self.clock.sleep_until(self.clock.now() + 2 * dt, pending[2])):
             self._finish_late(pending, late)
