@@ -5,11 +5,11 @@ loopback server that is not Dask's).  (A LocalCluster's workers leave Ctrl-C to 
 test_cli_campaign.py, with a real SIGINT to the process group.)"""
 import os
 import signal
-import socket
-import threading
 
 import numpy as np
 import pytest
+
+from clitools import SilentServer, closed_port
 
 from thrust_nmpc.campaigns.engine import Campaign, Task, run_campaign
 from thrust_nmpc.campaigns.probes import failing_task, sleep_task
@@ -94,49 +94,6 @@ def test_bad_campaigns_are_refused():
 
 
 # ---------------------------------------------------------------- scheduler addresses (this machine only)
-def _closed_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-class SilentServer:
-    """A loopback TCP server that accepts connections and never answers (``send`` bytes: answers
-    them instead of Dask's handshake)."""
-
-    def __init__(self, send: bytes = b""):
-        self.sock = socket.socket()
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.listen(8)
-        self.sock.settimeout(0.2)
-        self.address = f"tcp://127.0.0.1:{self.sock.getsockname()[1]}"
-        self.send, self.stop, self.conns = send, threading.Event(), []
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
-
-    def _serve(self):
-        while not self.stop.is_set():
-            try:
-                c, _ = self.sock.accept()
-            except OSError:
-                continue
-            self.conns.append(c)
-            if self.send:
-                try:
-                    c.sendall(self.send)
-                except OSError:
-                    pass
-
-    def close(self):
-        self.stop.set()
-        self.thread.join(timeout=5)
-        for c in self.conns:
-            c.close()
-        self.sock.close()
-
-
 @pytest.mark.parametrize("address,words", [
     ("notanaddress", "is not a scheduler address"), ("tcp://127.0.0.1", "is not a scheduler address"),
     ("tcp://127.0.0.1:0", "a port in 1..65535"), ("tcp://127.0.0.1:99999", "a port in 1..65535"), ("tcp://127.0.0.1:abc", "is not a scheduler address"),
@@ -151,7 +108,7 @@ def test_a_malformed_scheduler_address_is_refused(address, words):
 
 def test_a_closed_loopback_port_is_refused_at_once():
     from thrust_nmpc.campaigns.engine import probe_scheduler
-    port = _closed_port()
+    port = closed_port()
     with pytest.raises(ParameterError, match=f"connection refused \\(nothing listens on 127.0.0.1:{port}"):
         probe_scheduler(f"tcp://127.0.0.1:{port}")
 

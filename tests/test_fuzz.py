@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from clitools import no_figures  # noqa: F401  (a fixture)
+from clitools import SilentServer, closed_port, no_figures  # noqa: F401  (no_figures: a fixture)
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -368,52 +368,11 @@ def test_fuzz_numeric_arguments_at_their_extremes(capsys, no_figures, dask_clien
 
 
 # ---------------------------------------------------------------- scheduler addresses (this machine only)
-class _Server:
-    """A loopback TCP server that accepts and never answers, or answers ``reply`` (not Dask's)."""
-
-    def __init__(self, reply: bytes = b""):
-        import socket
-        import threading
-        self.sock = socket.socket()
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.listen(16)
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
-        self.reply, self.stop, self.conns = reply, threading.Event(), []
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
-
-    def _serve(self):
-        while not self.stop.is_set():
-            try:
-                c, _ = self.sock.accept()
-            except OSError:
-                continue
-            self.conns.append(c)
-            if self.reply:
-                try:
-                    c.sendall(self.reply)
-                except OSError:
-                    pass
-
-    def close(self):
-        self.stop.set()
-        self.thread.join(timeout=5)
-        for c in self.conns:
-            c.close()
-        self.sock.close()
-
-
 @pytest.fixture(scope="module")
 def loopback():
     """Ports on this machine: closed, served by a silent server, served by a non-Dask one."""
-    import socket
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    closed = s.getsockname()[1]
-    s.close()
-    silent, http = _Server(), _Server(b"HTTP/1.1 400 Bad Request\r\n\r\n")
-    yield {"closed": closed, "silent": silent.port, "http": http.port}
+    silent, http = SilentServer(), SilentServer(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+    yield {"closed": closed_port(), "silent": silent.port, "http": http.port}
     silent.close()
     http.close()
 
