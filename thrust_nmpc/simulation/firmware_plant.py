@@ -55,7 +55,7 @@ import numpy as np
 from .. import checks
 from ..errors import ParameterError, SimulationError
 from ..model.vehicle import Vehicle
-from .measurement import attitude_noise, measurement_noise
+from .measurement import measurement
 
 HONOURED = ("kind", "firmware_params", "delay_steps", "gain_thrust", "disturbance", "yaw0", "noise_std",
             "measure_attitude", "measure_thrust", "attitude_noise_std", "thrust_noise_std", "seed")
@@ -186,14 +186,9 @@ class FirmwarePlant:
 
     # ---------------------------------------------------------------- the plant protocol
     def measure(self, k: int) -> tuple[np.ndarray, float]:
-        noise, yaw_noise = measurement_noise(self.rng_noise, self.s.noise_std)
         att = self.attitude()
-        x = self.state + noise
-        if self.s.measure_attitude:
-            x = np.r_[x, np.array([att["phi"], att["theta"]])
-                      + attitude_noise(self.rng_attitude, self.s.attitude_noise_std, 2)]
-            if self.s.measure_thrust:
-                x = np.r_[x, att["T"] + attitude_noise(self.rng_attitude, self.s.thrust_noise_std, 1)]
+        x, yaw_noise = measurement(self.s, self.state, (att["phi"], att["theta"]), att["T"], self.rng_noise,
+                                   self.rng_attitude)
         return x, att["psi"] + yaw_noise
 
     def advance(self, k: int, u_command) -> np.ndarray:

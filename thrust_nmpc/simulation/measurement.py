@@ -1,5 +1,5 @@
 """What a plant's sensors add: the seeded measurement noise shared by the package's plants
-(:mod:`.plant`, :mod:`.rotorpy_plant`)."""
+(:mod:`.plant`, :mod:`.rotorpy_plant`, :mod:`.firmware_plant`), and the measurement they compose from it."""
 
 from __future__ import annotations
 
@@ -19,3 +19,17 @@ def attitude_noise(rng: np.random.Generator, std: float, n: int) -> np.ndarray:
     (zeros, drawing nothing, when ``std`` is 0).  Plants draw it from a stream of its own, so that
     the position, velocity and yaw noise do not depend on whether the attitude is measured."""
     return rng.normal(0.0, std, n) if std else np.zeros(n)
+
+
+def measurement(settings, state: np.ndarray, phi_theta, thrust: float, rng_noise: np.random.Generator,
+                rng_attitude: np.random.Generator) -> tuple[np.ndarray, float]:
+    """What a plant with ``settings`` (a :class:`~.plant.PlantSettings`) measures: (x, yaw noise),
+    x = the true ``state`` (6,) plus noise, then with ``measure_attitude`` the true (φ, θ) plus their
+    noise, then with ``measure_thrust`` the true thrust plus its noise."""
+    noise, yaw_noise = measurement_noise(rng_noise, settings.noise_std)
+    x = np.asarray(state, float) + noise
+    if settings.measure_attitude:
+        x = np.r_[x, np.asarray(phi_theta, float) + attitude_noise(rng_attitude, settings.attitude_noise_std, 2)]
+        if settings.measure_thrust:
+            x = np.r_[x, thrust + attitude_noise(rng_attitude, settings.thrust_noise_std, 1)]
+    return x, yaw_noise

@@ -87,7 +87,7 @@ from .. import checks
 from ..errors import ParameterError, SimulationError
 from ..model.dynamics import acceleration, step
 from ..model.vehicle import Vehicle
-from .measurement import attitude_noise, measurement_noise
+from .measurement import measurement
 
 YAW_MODELS = ("constant", "random_walk", "sinusoid")
 PLANT_KINDS = ("simulated", "rotorpy", "firmware")
@@ -479,12 +479,7 @@ class SimulatedPlant:
     def measure(self, k: int) -> tuple[np.ndarray, float]:
         """Measured state (and the true attitude and thrust, with ``measure_attitude`` /
         ``measure_thrust``) and yaw at sample k (seeded noise)."""
-        noise, yaw_noise = measurement_noise(self.rng_noise, self.s.noise_std)
-        x = self.state + noise
-        if self.s.measure_attitude:
-            x = np.r_[x, self.out[1:] + attitude_noise(self.rng_attitude, self.s.attitude_noise_std, 2)]
-            if self.s.measure_thrust:
-                x = np.r_[x, self.out[0] + attitude_noise(self.rng_attitude, self.s.thrust_noise_std, 1)]
+        x, yaw_noise = measurement(self.s, self.state, self.out[1:], self.out[0], self.rng_noise, self.rng_attitude)
         return x, self.yaw(k * self.vehicle.dt) + yaw_noise
 
     def _seen(self, channel: int, j: int) -> float:

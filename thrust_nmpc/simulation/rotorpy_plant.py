@@ -89,7 +89,7 @@ from scipy.spatial.transform import Rotation
 from .. import checks
 from ..errors import ParameterError, SimulationError
 from ..model.vehicle import Vehicle
-from .measurement import attitude_noise, measurement_noise
+from .measurement import measurement
 
 log = logging.getLogger(__name__)
 _WARNED: set = set()          # each warning once per process (a matrix builds many plants)
@@ -445,14 +445,9 @@ class RotorpyPlant:
     def measure(self, k: int) -> tuple[np.ndarray, float]:
         """Measured state (with ``measure_attitude``: and rotorpy's true roll and pitch, with
         ``measure_thrust`` its rotor thrust) and yaw at sample k (seeded noise on the true ones)."""
-        noise, yaw_noise = measurement_noise(self.rng_noise, self.s.noise_std)
         att = self.attitude()
-        x = self.state + noise
-        if self.s.measure_attitude:
-            x = np.r_[x, np.array([att["phi"], att["theta"]])
-                      + attitude_noise(self.rng_attitude, self.s.attitude_noise_std, 2)]
-            if self.s.measure_thrust:
-                x = np.r_[x, att["T"] + attitude_noise(self.rng_attitude, self.s.thrust_noise_std, 1)]
+        x, yaw_noise = measurement(self.s, self.state, (att["phi"], att["theta"]), att["T"], self.rng_noise,
+                                   self.rng_attitude)
         return x, att["psi"] + yaw_noise
 
     def advance(self, k: int, u_command) -> np.ndarray:
