@@ -79,8 +79,25 @@ class RunOptions:
             object.__setattr__(self, "settle", (tol, sec))
 
 
+class LoggedRun:
+    """What a run with a ``log`` (one row per step, the columns of :data:`STATE_COLUMNS` and
+    :data:`INPUT_COLUMNS`) offers: a simulated closed loop, a flight."""
+
+    @property
+    def states(self) -> np.ndarray:
+        return self.log[STATE_COLUMNS].to_numpy()
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """Applied inputs (rows with an input)."""
+        return self.log[INPUT_COLUMNS].dropna().to_numpy()
+
+    def to_csv(self, path) -> None:
+        self.log.to_csv(path, index=False)
+
+
 @dataclass(frozen=True, eq=False)
-class ClosedLoopResult:
+class ClosedLoopResult(LoggedRun):
     """Log of a closed-loop run.
 
     ``log`` columns: k, t, x, y, z, vx, vy, vz (true state at t), T, phi, theta (command applied
@@ -112,17 +129,6 @@ class ClosedLoopResult:
         """The former name of :attr:`scheme` ("nmpc-t", "u-nmpc" or "local")."""
         return self.scheme
 
-    @property
-    def states(self) -> np.ndarray:
-        return self.log[STATE_COLUMNS].to_numpy()
-
-    @property
-    def inputs(self) -> np.ndarray:
-        """Applied inputs (rows with an input)."""
-        return self.log[INPUT_COLUMNS].dropna().to_numpy()
-
-    def to_csv(self, path) -> None:
-        self.log.to_csv(path, index=False)
 
 
 def _row(k: int, dt: float, x_true, applied, info: StepInfo | None, delta: float, detailed: bool,

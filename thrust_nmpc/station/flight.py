@@ -52,7 +52,7 @@ from ..crazyflie.log_blocks import (CONVERGENCE_PERIOD_MS, CONVERGENCE_VARIABLES
 from ..errors import ParameterError, SolveError
 from ..nmpc.controller import Controller
 from ..realtime.loop import SEND_POLICIES, RealTimeLoop, StopLoop
-from ..simulation.closed_loop import INPUT_COLUMNS, STATE_COLUMNS
+from ..simulation.closed_loop import INPUT_COLUMNS, STATE_COLUMNS, LoggedRun
 from .supervisor import SafetyLimits, Supervisor
 
 log = logging.getLogger(__name__)
@@ -104,7 +104,7 @@ class FlightOptions:
 
 
 @dataclass(frozen=True, eq=False)
-class FlightResult:
+class FlightResult(LoggedRun):
     """What a flight leaves (module doc)."""
 
     scenario: str
@@ -126,16 +126,6 @@ class FlightResult:
     def stopped(self) -> str | None:
         return None if self.completed else self.outcome
 
-    @property
-    def states(self) -> np.ndarray:
-        return self.log[STATE_COLUMNS].to_numpy()
-
-    @property
-    def inputs(self) -> np.ndarray:
-        return self.log[INPUT_COLUMNS].dropna().to_numpy()
-
-    def to_csv(self, path) -> None:
-        self.log.to_csv(path, index=False)
 
 
 class FlightController(Controller):
