@@ -138,6 +138,18 @@ def horizon_bound(gamma: float) -> float:
     return float(horizon_bound_array(gamma))
 
 
+def require_terminal_set_inside(terminal_set, X) -> None:
+    """Raise unless X_f ⊆ X (Remark 1): max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j for every
+    row of the state constraints X (``X.H``, ``X.h``)."""
+    s = terminal_set.support(X.H)
+    bad = np.flatnonzero(s > X.h)
+    if bad.size:
+        j = int(bad[0])
+        raise ParameterError(
+            f"X_f is not inside the state constraints X (Remark 1): row {j} of H gives "
+            f"max over X_f of H_j x = {s[j]:.6g} > h_j = {X.h[j]:.6g}; decrease the gains or δ")
+
+
 # ---------------------------------------------------------------- specs and designs ------------
 @dataclass(frozen=True, eq=False)
 class ControllerSpec(DesignSpec):
@@ -294,15 +306,8 @@ class Design(CertifiedDesign):
     def check_state_constraints(self, X) -> None:
         """Remark 1 for NMPC-t: X_f ⊆ X, i.e. max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j for
         every row (u-NMPC has no terminal set: any X)."""
-        if self.spec.scheme != "nmpc-t":
-            return
-        s = self.terminal_set.support(X.H)
-        bad = np.flatnonzero(s > X.h)
-        if bad.size:
-            j = int(bad[0])
-            raise ParameterError(
-                f"X_f is not inside the state constraints X (Remark 1): row {j} of H gives "
-                f"max over X_f of H_j x = {s[j]:.6g} > h_j = {X.h[j]:.6g}; decrease the gains or δ")
+        if self.spec.scheme == "nmpc-t":
+            require_terminal_set_inside(self.terminal_set, X)
 
     def audit(self, **sizes):
         """Propositions 1-4's audit on the nonlinear model (:func:`~.audit.audit_design`)."""

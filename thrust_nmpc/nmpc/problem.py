@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..certificates.design import require_terminal_set_inside
 from ..certificates.design_kind import CertifiedDesign
 from ..checks import integer, number, vector
 from .._lazy import import_reference
@@ -86,14 +87,9 @@ class StateConstraints:
 
 
 def check_terminal_set_in(design: CertifiedDesign, X: StateConstraints) -> None:
-    """Raise unless X_f ⊆ X (Remark 1): max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j."""
-    s = design.terminal_set.support(X.H)
-    bad = np.flatnonzero(s > X.h)
-    if bad.size:
-        j = int(bad[0])
-        raise ParameterError(
-            f"X_f is not inside the state constraints X (Remark 1): row {j} of H gives "
-            f"max over X_f of H_j x = {s[j]:.6g} > h_j = {X.h[j]:.6g}; decrease the gains or δ")
+    """Raise unless X_f ⊆ X (Remark 1): max_{x ∈ X_f} H_j x = sqrt(δ H_j P⁻¹ H_jᵀ) <= h_j
+    (:func:`~thrust_nmpc.certificates.design.require_terminal_set_inside`)."""
+    require_terminal_set_inside(design.terminal_set, X)
 
 
 @dataclass(frozen=True, eq=False)
