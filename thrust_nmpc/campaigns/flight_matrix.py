@@ -379,7 +379,7 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
         share90 = float((conv <= c90).mean())
         line = {"controller": ctrl, "variant": variant, "runs": len(g), "cells": g["cell"].nunique(),
                 "worst cell": _worst(g),
-                f"share <= 90 % target": share90, "meets 90 % target": share90 >= TARGETS["share"],
+                "share <= 90 % target": share90, "meets 90 % target": share90 >= TARGETS["share"],
                 "all within all-runs target": bool((conv <= call).all()),
                 "clean residual <= 1 mm": float((clean["residual_m"] <= TARGETS["clean_residual_m"]).mean()),
                 "clean reversals <= 10": float((clean["reversals"].between(0, TARGETS["clean_reversals"])).mean()),

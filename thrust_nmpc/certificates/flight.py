@@ -736,7 +736,6 @@ def hessian_intervals(box: tuple[float, float, float, float]) -> tuple[np.ndarra
     T = (T_lo, T_hi)
     sp, cp = (-math.sin(pb), math.sin(pb)), (math.cos(pb), 1.0)
     s_t, ct = (-math.sin(tb), math.sin(tb)), (math.cos(tb), 1.0)
-    zero = (0.0, 0.0)
     entries = ({(0, 1): neg(mul(sp, s_t)), (0, 2): mul(cp, ct), (1, 1): neg(mul(T, cp, s_t)),
                 (1, 2): neg(mul(T, sp, ct)), (2, 2): neg(mul(T, cp, s_t))},
                {(0, 1): neg(cp), (1, 1): mul(T, sp)},

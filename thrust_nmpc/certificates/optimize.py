@@ -42,7 +42,7 @@ from ..errors import ParameterError
 from ..model.local_controller import FeedbackGains
 from .axis import acl_block, acl_coefficients, eig_2x2, exact_uz, lyapunov_closed_form, q_star_block, r_bar
 from .design import ControllerSpec, horizon_bound_array
-from .horizon import BOUNDS, DELTA_RULES, HorizonCertificate, alpha_closed_form, growth_gammas, horizon_certificate
+from .horizon import BOUNDS, DELTA_RULES, HorizonCertificate, alpha_closed_form, horizon_certificate
 from .tuning import FIG2_K1, FIG2_K2, FIG2_M2, FIG2_M3, certificate_closed_form, grid_search
 
 

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..checks import integer, vector
 from ..errors import ParameterError
-from ..model.dynamics import acceleration_array, input_matrix, simulate, state_matrix
+from ..model.dynamics import input_matrix, simulate, state_matrix
 from ..model.local_controller import FeedbackGains
 from ..model.vehicle import Vehicle
 
