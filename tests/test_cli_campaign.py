@@ -127,9 +127,14 @@ def test_rays_report_a_verified_level_only_when_its_samples_all_passed(tmp_path,
 
 
 # ---------------------------------------------------------------- schedulers (this machine only)
-def test_scheduler_addresses_where_no_scheduler_answers_fail_fast(capsys, tmp_path):
+def test_scheduler_addresses_where_no_scheduler_answers_fail_fast(capsys, tmp_path, monkeypatch):
+    """Exit 2 and one line, before any folder: a malformed address, a closed port, a silent server
+    (the probe's timeout shortened here; tests/test_campaigns_engine.py holds the default)."""
     import socket
     import threading
+
+    from thrust_nmpc.campaigns import engine
+    monkeypatch.setattr(engine, "PROBE_TIMEOUT_S", 1.0)
     s = socket.socket()
     s.bind(("127.0.0.1", 0))
     closed = s.getsockname()[1]

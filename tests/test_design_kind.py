@@ -142,3 +142,29 @@ def test_a_new_design_kind_is_one_class(table_iii):
     class Args:
         solver = "auto"
     assert _solver(Args(), ctrl.design) == "casadi_fatrop"
+
+
+def test_a_certificate_is_computed_once_per_spec(flight, monkeypatch):
+    """spec.certify() remembers its certificate by the spec's fingerprint: an equal spec (another
+    object) reuses it and gets a design that carries *its* spec; a spec that differs in one field
+    or in one array entry is certified anew."""
+    from thrust_nmpc.certificates import flight as fl
+    from thrust_nmpc.certificates.design_kind import fingerprint
+    spec = flight.spec
+    twin = spec.replace(name=spec.name)
+    assert twin is not spec and fingerprint(twin) == fingerprint(spec)
+    calls = []
+    real = fl.certify_flight
+    monkeypatch.setattr(fl, "certify_flight", lambda s, *a, **k: calls.append(s) or real(s, *a, **k))
+    monkeypatch.setattr(fl, "_CERTIFIED", {})
+    d1, d2 = spec.certify(), twin.certify()
+    assert calls == [spec] and d1.spec is spec and d2.spec is twin
+    assert d2.delta == d1.delta == flight.delta and np.array_equal(d2.K, flight.K)
+    Q = spec.Q_state.copy()
+    Q[0, 0] *= 1 + 1e-12
+    nudged, other = spec.replace(Q_state=Q), spec.replace(kappa=spec.kappa + 0.1)
+    assert fingerprint(nudged) != fingerprint(spec) != fingerprint(other)
+    d3 = other.certify()
+    assert calls == [spec, other] and d3.delta != d1.delta
+    with pytest.raises(TypeError):
+        fingerprint(object.__new__(type("Mutable", (), {"__hash__": None})))

@@ -160,10 +160,12 @@ def test_wheel_installs_and_runs_outside_the_repo(tmp_path, root):
     assert r.returncode == 0, r.stderr[-3000:]
     whl = next(wheels.glob("thrust_nmpc-*.whl"))
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    # a venv without a pip of its own (ensurepip takes seconds): the test environment's pip, which
+    # tools/setup_env.sh leaves at the version a fresh venv gets, installs into it (pip --python)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
     _check_pip_accepts_dependencies(py, tmp_path, root)
-    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(whl)],
+    r = subprocess.run(_pip(py) + ["install", "-q", "--no-deps", "--no-index", str(whl)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     # the dependencies come from the test environment (a plain path entry: its editable hooks stay off)
@@ -199,8 +201,13 @@ def _fake_wheel(folder: Path, name: str, version: str) -> None:
             z.writestr(k, v)
 
 
+def _pip(py: Path) -> list[str]:
+    """pip acting on the environment of the interpreter ``py`` (the test environment's pip)."""
+    return [sys.executable, "-m", "pip", "--python", str(py)]
+
+
 def _check_pip_accepts_dependencies(py: Path, tmp_path: Path, root: Path) -> None:
-    """The pip of a fresh venv (23.x for Python 3.11) resolves our cyipopt-wheels specifier against an
+    """The pip a fresh venv gets (23.x for Python 3.11) resolves our cyipopt-wheels specifier against an
     index whose only release is 1.7.0.dev0 (as PyPI's), and refuses the old ``>=1.5``."""
     from packaging.requirements import Requirement
     index = tmp_path / "index"
@@ -208,8 +215,8 @@ def _check_pip_accepts_dependencies(py: Path, tmp_path: Path, root: Path) -> Non
     _fake_wheel(index, "cyipopt-wheels", "1.7.0.dev0")
     deps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["dependencies"]
     ours = next(d for d in deps if Requirement(d).name == "cyipopt-wheels")
-    pip = [str(py), "-m", "pip", "install", "--dry-run", "--no-deps", "--no-index", "--find-links", str(index)]
-    version = subprocess.run([str(py), "-m", "pip", "--version"], capture_output=True, text=True).stdout
+    pip = _pip(py) + ["install", "--dry-run", "--no-deps", "--no-index", "--find-links", str(index)]
+    version = subprocess.run(_pip(py) + ["--version"], capture_output=True, text=True).stdout
     ok = subprocess.run(pip + [ours], capture_output=True, text=True, timeout=120)
     assert ok.returncode == 0, (version, ok.stdout + ok.stderr)
     old = subprocess.run(pip + ["cyipopt-wheels>=1.5"], capture_output=True, text=True, timeout=120)

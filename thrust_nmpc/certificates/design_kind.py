@@ -42,11 +42,33 @@ bounds of :mod:`.horizon` and :mod:`.optimize` apply to it).
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
-__all__ = ["DesignSpec", "CertifiedDesign", "SublevelCertificate"]
+import numpy as np
+
+__all__ = ["DesignSpec", "CertifiedDesign", "SublevelCertificate", "fingerprint"]
+
+
+def fingerprint(value) -> tuple:
+    """A hashable value that is equal for two specs exactly when their fields are (arrays by
+    dtype, shape and bytes; dataclasses field by field, with their class): the key under which a
+    certificate, a pure function of its spec, is remembered."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return (type(value).__qualname__,) + tuple(
+            (f.name, fingerprint(getattr(value, f.name))) for f in dataclasses.fields(value))
+    if isinstance(value, np.ndarray):
+        return ("ndarray", value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, (list, tuple)):
+        return (type(value).__name__,) + tuple(fingerprint(v) for v in value)
+    if isinstance(value, dict):
+        return ("dict",) + tuple(sorted((k, fingerprint(v)) for k, v in value.items()))
+    if isinstance(value, np.generic):
+        return (value.dtype.str, value.item())
+    hash(value)                                   # anything else must be an immutable scalar
+    return (type(value).__name__, value)
 
 
 @dataclass(frozen=True)

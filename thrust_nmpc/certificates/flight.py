@@ -48,6 +48,8 @@ at sampled states, yaws and biases with the model's own numpy step.
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -64,18 +66,36 @@ from .design import SCHEMES
 from .ellipsoid import Ellipsoid
 from .horizon import alpha_lp, smallest_horizon
 
+logger = logging.getLogger(__name__)
+
 # ==================================================================================================
 # The design-kind protocol (:mod:`.design_kind`) of the inner-loop-aware designs: what the NMPC
 # layer, the closed loops, the reports and the campaigns ask of them.  One block: FlightSpec and
 # FlightDesign inherit it; the rest of this module does not depend on it.
 from ..checks import integer  # noqa: E402
-from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate  # noqa: E402
+from .design_kind import CertifiedDesign, DesignSpec, SublevelCertificate, fingerprint  # noqa: E402
+
+#: certificates computed in this process, by the fingerprint of their spec (a certificate is a pure
+#: function of the spec; loading the same controller file twice certifies it once)
+_CERTIFIED: dict = {}
+_CERTIFIED_KEEP = 32
 
 
 class _FlightSpecKind(DesignSpec):
     def certify(self) -> "FlightDesign":
-        """The terminal ingredients and the horizon certificate of this spec (:func:`certify_flight`)."""
-        return certify_flight(self)
+        """The terminal ingredients and the horizon certificate of this spec (:func:`certify_flight`),
+        remembered per process by the spec's :func:`~.design_kind.fingerprint` (the design
+        returned carries this spec object)."""
+        key = fingerprint(self)
+        design = _CERTIFIED.get(key)
+        if design is None:
+            design = certify_flight(self)
+            if len(_CERTIFIED) >= _CERTIFIED_KEEP:
+                _CERTIFIED.pop(next(iter(_CERTIFIED)))
+            _CERTIFIED[key] = design
+        else:
+            logger.debug("%s: certificate of an identical spec reused", self.name)
+        return design if design.spec is self else dataclasses.replace(design, spec=self)
 
 
 class _FlightDesignKind(CertifiedDesign):

@@ -16,7 +16,7 @@ import importlib.util
 import numpy as np
 import pyomo.environ as pyo
 from pyomo.core.expr.numvalue import native_numeric_types
-from pyomo.core.expr.visitor import ExpressionValueVisitor
+from pyomo.core.expr.numeric_expr import AbsExpression, UnaryFunctionExpression
 
 from ..warmstart import shift_sequence
 
@@ -38,32 +38,47 @@ def casadi_module():
     return ca
 
 
-class _ToCasadi(ExpressionValueVisitor):
-    def __init__(self, symbols: dict, params: dict):
-        self.symbols, self.params = symbols, params
+class _ToCasadi:
+    """Pyomo expression -> CasADi SX, each node converted once.
 
-    def visit(self, node, values):
-        from pyomo.core.expr.numeric_expr import AbsExpression, UnaryFunctionExpression
+    A recursive walk with a memo on the node: the named expressions and the subtrees a model
+    shares (the rotation terms of every stage) are converted once instead of once per use.  The
+    memo keeps each node alive, so an id is never reused by another node while it is in use.
+    """
+
+    def __init__(self, symbols: dict, params: dict):
+        self.symbols, self.params, self.memo = symbols, params, {}
+
+    def __call__(self, node):
+        if node.__class__ in native_numeric_types:
+            return node
+        k = id(node)
+        hit = self.memo.get(k)
+        if hit is not None:
+            return hit[1]
+        if node.is_expression_type():
+            if node.is_named_expression_type():
+                r = self(node.expr)
+            else:
+                r = self._apply(node, [self(a) for a in node.args])
+        elif node.is_variable_type():
+            r = self.symbols[k]
+        elif node.is_parameter_type() and node.parent_component().mutable:
+            if k not in self.params:
+                self.params[k] = (node, ca.SX.sym(f"p{len(self.params)}"))
+            r = self.params[k][1]
+        else:
+            r = pyo.value(node)
+        self.memo[k] = (node, r)
+        return r
+
+    @staticmethod
+    def _apply(node, values):
         if isinstance(node, AbsExpression):
             return ca.fabs(values[0])
         if isinstance(node, UnaryFunctionExpression):
             return getattr(ca, node.getname())(values[0])
         return node._apply_operation(values)
-
-    def visiting_potential_leaf(self, node):
-        if node.__class__ in native_numeric_types:
-            return True, node
-        if node.is_expression_type():
-            return False, None
-        if node.is_variable_type():
-            return True, self.symbols[id(node)]
-        if node.is_parameter_type() and node.parent_component().mutable:
-            k = id(node)
-            if k not in self.params:
-                self.params[k] = (node, ca.SX.sym(f"p{len(self.params)}"))
-            return True, self.params[k][1]
-        return True, pyo.value(node)
-
 
 
 #: constraint-row layouts of a staged model (:class:`CasadiNLP`)
@@ -131,8 +146,7 @@ class CasadiNLP:
         params: dict = {}
         conv = _ToCasadi(symbols, params)
 
-        def cx(expr):
-            return conv.dfs_postorder_stack(expr) if not isinstance(expr, (int, float)) else expr
+        cx = conv
 
         obj = next(model.component_data_objects(pyo.Objective, active=True))
         f = cx(obj.expr)
