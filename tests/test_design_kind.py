@@ -159,7 +159,8 @@ def test_a_certificate_is_computed_once_per_spec(flight, monkeypatch):
     monkeypatch.setattr(fl, "_CERTIFIED", {})
     d1, d2 = spec.certify(), twin.certify()
     assert calls == [spec] and d1.spec is spec and d2.spec is twin
-    assert d2.delta == d1.delta == flight.delta and np.array_equal(d2.K, flight.K)
+    assert d2.delta == d1.delta and d2.K is d1.K                  # the same certificate, not a recomputation
+    assert d1.delta == pytest.approx(flight.delta, rel=1e-12)       # (BLAS may round the last bits otherwise)
     Q = spec.Q_state.copy()
     Q[0, 0] *= 1 + 1e-12
     nudged, other = spec.replace(Q_state=Q), spec.replace(kappa=spec.kappa + 0.1)
