@@ -445,7 +445,7 @@ def _rate_design(scheme="u-nmpc", N=8, limit=(3.0, 0.06, 0.06), **loop):
     Q = [2, 2, 2, 0.3, 0.3, 0.3, 0.5, 0.5, 0.01] + ([0.005, 0.005] if il.order == 2 else [])
     spec = FlightSpec(scheme, Vehicle(), il, Q, 0.02, N, kappa=3.0, rate_weight=[0.05, 4.0, 4.0], rate_limit=list(limit),
                       name="rates")
-    return certify_flight(spec)
+    return spec.certify()                     # remembered per spec: the tests below share it
 
 
 def test_rate_cost_is_in_the_objective_and_the_limits_are_stage_constraints():
@@ -479,6 +479,18 @@ def test_rate_cost_is_in_the_objective_and_the_limits_are_stage_constraints():
         assert pyo.value(c.body) == pytest.approx(rates[i, l]) and pyo.value(c.upper) == d.spec.rate_limit[l]
 
 
+_RATE_REFERENCE: dict = {}
+
+
+def _rate_reference(designs, steps):
+    """The rate design's scenario and its closed loop on persistent PyNumero/cyipopt (computed once
+    per number of steps)."""
+    if steps not in _RATE_REFERENCE:
+        sc = designs["experiment-u-nmpc"].replace(design=_rate_design())
+        _RATE_REFERENCE[steps] = sc, _run(sc.with_settings(mode="persistent", solver="cyipopt"), steps)
+    return _RATE_REFERENCE[steps]
+
+
 RATE_PATHS = [("rebuild", "cyipopt", 3), ("persistent", "casadi_ipopt", 6), ("persistent", "casadi_fatrop", 6),
               ("persistent", "casadi_sqp", 6), ("persistent", "casadi_sqp_rti", 6)]
 
@@ -489,8 +501,7 @@ def test_rate_cost_and_limits_on_every_solve_path(designs, mode, solver, steps):
     solve path as on persistent PyNumero/cyipopt (RTI: one iteration a step, to its own
     tolerance); every output is within the rate limits of the one before (the controller's own
     pending output: s_prev of stage 0)."""
-    sc = designs["experiment-u-nmpc"].replace(design=_rate_design())
-    ref = _run(sc.with_settings(mode="persistent", solver="cyipopt"), steps)
+    sc, ref = _rate_reference(designs, steps)
     r = _run(sc.with_settings(mode=mode, solver=solver), steps)
     assert r.completed and ref.completed
     np.testing.assert_allclose(r.states, ref.states, atol=5e-4 if solver.endswith("rti") else 1e-6)
