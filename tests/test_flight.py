@@ -1,5 +1,7 @@
 """Issue 10: the inner-loop-aware model, its certificate, the estimator, and short closed loops
 (convergence, no offset with offset-free control, an offset without it, inputs in U)."""
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -188,6 +190,21 @@ def test_reference_nmpc_t_proves_half_the_input_level():
     plain = replace(d.linear, a0=None)                        # the componentwise bound only
     assert F.decrease_excess(d.delta, d.structure, d.K, d.P_state, d.Q_star, d.steady_box, plain) > 0
     assert F.decrease_excess(d.delta, d.structure, d.K, d.P_state, d.Q_star, d.steady_box, d.linear) <= -1e-9
+
+
+@pytest.mark.parametrize("share", [0.5, 1.0])
+def test_the_split_bound_cannot_prove_half_the_input_level_of_the_rate_design(designs, share):
+    """The flown NMPC-t (rate cost, κ = 6): the decrease (13) holds on the samples of X_f at δ_input
+    and at half of it, but a bound of the proved form −μ + √δ S + λ δ Γ₂ <= 0 (any valid cross-term
+    constant S >= the sampled cross term) fails there: the sampled cross term alone exceeds
+    μ/√δ.  So no improvement of S alone reaches 50 % (docs/flight-certificates.md §4)."""
+    d = designs["experiment-nmpc-t"].design
+    assert d.binding == "remainder" and d.delta < 0.01 * d.delta_input
+    big = d.__class__(**{**d.__dict__, "delta": share * d.delta_input})
+    worst = {c.name: c.worst_margin for c in audit_flight_design(big, n_states=2000, n_psi=3, n_bias=3).checks}
+    assert worst["decrease"] > 0 and worst["input_admissible"] > 0          # the design itself is fine there
+    sampled_S = d.remainder.cross_term(d.linear.g) - worst["cross_bound"]
+    assert math.sqrt(big.delta) * sampled_S > 1.2 * d.linear.mu
 
 
 def test_sublevel_cap_of_the_local_controller(designs):
