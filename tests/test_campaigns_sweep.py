@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from thrust_nmpc.campaigns.engine import run_campaign
+from sources import parse
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +32,7 @@ def test_simulation_imports_no_campaign_code():
     """The layers go one way: campaigns are built on simulation, never the reverse."""
     sim = Path(__file__).resolve().parents[1] / "thrust_nmpc" / "simulation"
     for path in sim.glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
+        for node in ast.walk(parse(path)):
             if isinstance(node, ast.ImportFrom) and node.module:
                 assert "campaigns" not in node.module, f"{path.name} imports {node.module}"
             if isinstance(node, ast.Import):

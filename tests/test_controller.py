@@ -9,6 +9,7 @@ from thrust_nmpc.errors import ParameterError, SolveError
 from thrust_nmpc.io import load_scenario, scenario_path
 from thrust_nmpc.model import step
 from thrust_nmpc.simulation import RunOptions, run_closed_loop
+from sources import parse
 
 X0 = np.array([0.0, 0.15, -0.1, 0.0, 0.0, 0.0])
 
@@ -197,7 +198,7 @@ def test_from_file_reads_through_the_registered_reader(tmp_path):
 
     from thrust_nmpc.io.scenario_files import load_controller_config
     from thrust_nmpc.nmpc import controller, controller_files
-    tree = ast.parse(inspect.getsource(controller))
+    tree = parse(inspect.getsource(controller))
     imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     assert not [m for m in imported if m.startswith(("io", ".io", "..io")) or ".io." in m], imported
     calls = []

@@ -18,6 +18,7 @@ from thrust_nmpc.nmpc.inner_loop_model import InnerLoopModel
 from thrust_nmpc.nmpc.prediction import TranslationalModel
 from thrust_nmpc.reports.certificate import audit, certificate_text, verdict
 from thrust_nmpc.simulation import RunOptions, Scenario, run_closed_loop
+from sources import parse
 
 PKG = Path(__file__).resolve().parents[1] / "thrust_nmpc"
 KINDS = {"Design", "FlightDesign", "ControllerSpec", "FlightSpec", "DESIGNS"}
@@ -33,7 +34,7 @@ def test_no_isinstance_dispatch_on_design_kinds():
     sites in 8 modules): every layer asks the protocol instead."""
     sites = []
     for path in PKG.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
+        for node in ast.walk(parse(path)):
             if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "isinstance" and len(node.args) == 2:
                 names = {n.id for n in ast.walk(node.args[1]) if isinstance(n, ast.Name)}
                 if names & KINDS:

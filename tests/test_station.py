@@ -30,6 +30,10 @@ FAST_CLI = ["--clock-scale", "4", "--sim-clock", "simulation", "--inner-rate", "
             "--land-s", "0.8", "--handover-radius", "0.05", "--reference", "0", "0", "0.35", "--solver", "casadi_sqp",
             "--quiet"]
 NMPC_AT = 2.2          # seconds after the take-off command: the NMPC flies (hand-over at about 2.0 s)
+# the simulation clock's top speed: twice real time leaves the station's threads 250 ms of wall time
+# before a sample counts as stale (5 periods); at 4x a busy 2-core machine (the suite's two workers
+# and their subprocesses) starved them past it now and then
+SIM_SPEED = 2.0
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +51,7 @@ def flight_setup():
 def _fly(flight_setup, faults=(), wall=False, limits=None, quality=None, sim=None, nmpc=False, **options):
     sc, ctrl, cfg, local = flight_setup
     ctrl = ctrl if nmpc else local
-    clock = Clock(1.0) if wall else SimulationClock(max_speed=4.0)
+    clock = Clock(1.0) if wall else SimulationClock(max_speed=SIM_SPEED)
     params = SimParams(inner_rate_hz=100 if not wall else 250, estimator_settle_s=0.2, thrust_map=cfg.thrust_map,
                        faults=tuple(faults), **(sim or {}))
     link = SimulatedLink(clock, params, quality or LinkQuality(max_sim_lag_s=1.0))
@@ -114,7 +118,7 @@ def test_whole_flight_through_cflib_over_the_emulated_firmware(flight_setup):
     from thrust_nmpc.crazyflie.emulator import EmulatedFirmware, register
     from thrust_nmpc.crazyflie.simulator import SimulatedCrazyflie
     sc, _, cfg, ctrl = flight_setup
-    clock = SimulationClock(max_speed=4.0)
+    clock = SimulationClock(max_speed=SIM_SPEED)
     vehicle = SimulatedCrazyflie(clock, SimParams(inner_rate_hz=100, estimator_settle_s=0.2, thrust_map=cfg.thrust_map))
     fw = EmulatedFirmware(vehicle, clock)
     vehicle.start()
