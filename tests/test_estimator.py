@@ -39,6 +39,27 @@ def test_without_inner_loop_noise_the_gain_is_the_bias_observer():
     assert np.all(est.gains[8][:, 6:] == 0) and np.all(est.gains[9][:, 6:] == 0)
 
 
+def test_a_vertical_bias_speed_of_its_own():
+    """disturbance_std_z sets the random walk of d_z alone: not given it is disturbance_std; given,
+    the z rows of the gain are the one-axis observer of that level, x and y keep theirs, and a
+    faster z estimate has the larger bias gain."""
+    m = _model()
+    lay = m.layout
+    same = StateEstimator(m, {"disturbance_std": 0.02})
+    assert same.settings["disturbance_std_z"] == 0.02
+    fast = StateEstimator(m, {"disturbance_std": 0.02, "disturbance_std_z": 0.3})
+    for q, est in ((0, same), (1, same), (2, same), (0, fast), (1, fast), (2, fast)):
+        rows = [q, 3 + q, lay.i_disturbance.start + q]
+        np.testing.assert_allclose(est.gains[6][np.ix_(rows, [q, 3 + q])], axis_gain(VEH.dt, est.settings, q),
+                                   rtol=1e-9, atol=1e-12)
+    dz = lay.i_disturbance.start + 2
+    xy = [0, 1, 3, 4, dz - 2, dz - 1]
+    np.testing.assert_allclose(fast.gains[6][xy], same.gains[6][xy], rtol=1e-9, atol=1e-12)     # x, y unchanged
+    assert fast.gains[6][dz, 2] > 3 * same.gains[6][dz, 2] > 0
+    with pytest.raises(ParameterError, match="estimator.disturbance_std_z"):
+        estimator_settings({"disturbance_std_z": 0.0})
+
+
 @pytest.mark.parametrize("loop", LOOPS)
 @pytest.mark.parametrize("n", [6, 8, 9])
 def test_error_dynamics_are_stable_and_the_previous_setpoint_is_never_corrected(loop, n):

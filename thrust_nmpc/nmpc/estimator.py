@@ -51,6 +51,9 @@ position_std           0.002    measurement noise of the position [m]
 velocity_std           0.03     measurement noise of the velocity [m/s]
 acceleration_std       0.2      process noise: unmodelled acceleration [m/s²]
 disturbance_std        0.05     random walk of the bias per sample [m/s²] (speed of the estimate)
+disturbance_std_z      same     the same for the vertical bias d_z (default: ``disturbance_std``):
+                                a thrust or mass error is constant and shows in z alone, a slow or
+                                ringing attitude loop in x, y alone, so the two may differ
 attitude_std           0.01     measurement noise of a measured roll and pitch [rad]
 attitude_process_std   0.0      the inner loop's roll/pitch error over one sample [rad] (0: the
                                 model's response is trusted; a measured attitude is not used)
@@ -78,8 +81,8 @@ from ..model.inner_loop import linear_structure
 from .inner_loop_model import InnerLoopModel
 
 ESTIMATOR_DEFAULTS = {"position_std": 0.002, "velocity_std": 0.03, "acceleration_std": 0.2,
-                      "disturbance_std": 0.05, "attitude_std": 0.01, "attitude_process_std": 0.0,
-                      "thrust_std": 0.2, "thrust_process_std": 0.0}
+                      "disturbance_std": 0.05, "disturbance_std_z": None, "attitude_std": 0.01,
+                      "attitude_process_std": 0.0, "thrust_std": 0.2, "thrust_process_std": 0.0}
 #: levels that may be 0 (a process noise of 0: that part of the model is trusted exactly)
 _MAY_BE_ZERO = {"attitude_process_std", "thrust_process_std"}
 
@@ -87,7 +90,7 @@ _MAY_BE_ZERO = {"attitude_process_std", "thrust_process_std"}
 def estimator_settings(data: dict | None) -> dict:
     """The estimator's noise levels: ``data`` over :data:`ESTIMATOR_DEFAULTS` (module doc);
     unknown keys and non-positive values are errors naming the key (the inner loop's process
-    noises may be 0)."""
+    noises may be 0); ``disturbance_std_z`` not given is ``disturbance_std``."""
     if data is not None and not isinstance(data, dict):
         raise ParameterError(f"estimator={data!r} must be a mapping of noise levels")
     data = dict(data or {})
@@ -96,18 +99,29 @@ def estimator_settings(data: dict | None) -> dict:
         raise ParameterError(f"estimator: unknown keys {sorted(unknown)}; allowed: {sorted(ESTIMATOR_DEFAULTS)}")
     out = dict(ESTIMATOR_DEFAULTS)
     for k, v in data.items():
+        if k == "disturbance_std_z" and v is None:
+            continue
         out[k] = checks.number(f"estimator.{k}", v, low=0.0, low_open=k not in _MAY_BE_ZERO)
+    if out["disturbance_std_z"] is None:
+        out["disturbance_std_z"] = out["disturbance_std"]
     return out
 
 
-def axis_gain(dt: float, settings: dict) -> np.ndarray:
-    """The steady-state Kalman gain L (3, 2) of one axis of the bias observer alone: state
-    (p, v, d), measurement (p, v), the inner loop taken as known — the gain of
+def disturbance_levels(settings: dict) -> tuple[float, float, float]:
+    """The random-walk levels of the bias (d_x, d_y, d_z) per sample: ``disturbance_std`` for the
+    horizontal axes, ``disturbance_std_z`` for the vertical one (rotation about z keeps them)."""
+    h = settings["disturbance_std"]
+    return h, h, settings.get("disturbance_std_z") or h
+
+
+def axis_gain(dt: float, settings: dict, axis: int = 0) -> np.ndarray:
+    """The steady-state Kalman gain L (3, 2) of one axis (0, 1, 2: x, y, z) of the bias observer
+    alone: state (p, v, d), measurement (p, v), the inner loop taken as known — the gain of
     :class:`StateEstimator` on (p, v, d) when the inner loop's process noise is 0."""
     A = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     C = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     gw = np.array([dt * dt / 2, dt, 0.0])
-    W = settings["acceleration_std"] ** 2 * np.outer(gw, gw) + np.diag([0.0, 0.0, settings["disturbance_std"] ** 2])
+    W = settings["acceleration_std"] ** 2 * np.outer(gw, gw) + np.diag([0.0, 0.0, disturbance_levels(settings)[axis] ** 2])
     V = np.diag([settings["position_std"] ** 2, settings["velocity_std"] ** 2])
     S = scipy.linalg.solve_discrete_are(A.T, C.T, W, V)       # predicted covariance
     return S @ C.T @ np.linalg.inv(C @ S @ C.T + V)
@@ -132,8 +146,8 @@ def filter_model(model, settings: dict) -> tuple[np.ndarray, np.ndarray]:
     if lay.disturbance:
         A[:3, nz:] = dt * dt / 2 * np.eye(3)
         A[3:6, nz:] = dt * np.eye(3)
-        for q in range(3):
-            cols.append(settings["disturbance_std"] * np.eye(nx)[nz + q])
+        for q, level in enumerate(disturbance_levels(settings)):
+            cols.append(level * np.eye(nx)[nz + q])
     for ch, key in ((0, "thrust_process_std"), (1, "attitude_process_std"), (2, "attitude_process_std")):
         idx = list(lay.channel_states(ch))
         if not idx or settings[key] == 0:
