@@ -37,6 +37,15 @@ def read(path) -> pd.DataFrame | None:
     return t
 
 
+def horizon(campaign: str, fallback: str = "?") -> str:
+    """The horizon of a campaign as its summary.json records it ("N = 78"): the flight campaigns are
+    labelled with the design they ran, not the one of the day."""
+    p = OUT / campaign / "summary.json"
+    if not p.exists():
+        return f"N = {fallback}"
+    return f"N = {json.loads(p.read_text()).get('N', fallback)}"
+
+
 def slice_tables(a: str, b: str) -> dict:
     s = f"{a}-{b}"
     return {
@@ -74,10 +83,15 @@ def main() -> None:
     fig_dir = OUT / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     gap = {"slices": {}, "rays": {}}
+    fxn = horizon("flight-nmpc-t/y-vy")                 # flight NMPC-t X_N slices
+    fwide = horizon("flight-u-nmpc/y-vy-wide")          # flight u-NMPC closed-loop slices
+    frays_t = horizon("flight-nmpc-t/rays")
+    fcert = horizon("flight-u-nmpc/rays-certified")
+    femp = horizon("flight-u-nmpc/rays-empirical")
     lines = ["## Slices (ψ = 0, other states at rest): areas in the slice's units", "",
              "| slice | X_f (Sc. 1) | X_N (Sc. 1, N = 5) | u_loc (Sc. 4) | certified N = 10 (optimised) | "
              "certified N = 12 (Table IV) | empirical u-NMPC N = 10 | empirical N = 12 | certified / empirical, N = 10 | "
-             "N = 12 | flight X_f | flight X_N (N = 8) | flight u-NMPC empirical (N = 24) |",
+             f"N = 12 | flight X_f | flight X_N ({fxn}) | flight u-NMPC empirical ({fwide}) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for a, b in SLICES:
         st = (a, b)
@@ -115,11 +129,11 @@ def main() -> None:
                            ("$X_N$ (Scenario 1)", T["X_N"], "feasible", "tab:blue", False)]}
         comparison_figure(fig_dir / f"{a}-{b}.png", [zoom, wide],
                           f"Regions of attraction on the {a}–{b} slice (ψ = 0, other states 0)")
-        fz = {"states": st, "x0": x0, "title": "flight NMPC-t (N = 8): X_f and X_N on the augmented state",
+        fz = {"states": st, "x0": x0, "title": f"flight NMPC-t ({fxn}): X_f and X_N on the augmented state",
               "layers": [("flight $X_f$", T["fX_N"], "in_Xf", "gold", True),
                          ("flight $X_N$ (verified plans)", T["fX_N"], "feasible", "tab:blue", True),
                          ("$X_N$ of the paper's NMPC-t (N = 5)", T["X_N"], "feasible", "tab:gray", False)]}
-        fw = {"states": st, "x0": x0, "title": "flight u-NMPC (N = 24): closed loops of 15 s, inner loop at rest",
+        fw = {"states": st, "x0": x0, "title": f"flight u-NMPC ({fwide}): closed loops of 15 s, inner loop at rest",
               "layers": [("flight u-NMPC, empirical", T["femp"], "converged", "tab:green", True),
                          ("flight $X_N$", T["fX_N"], "feasible", "tab:blue", False)]}
         if T["fX_N"] is not None or T["femp"] is not None:
@@ -135,10 +149,10 @@ def main() -> None:
         "u_loc (Sc. 4)": ("u_loc/rays/empirical/rays-cl.csv", "radius"),
         "empirical u-NMPC N = 10": ("u-nmpc-N10/rays-empirical/empirical/rays-cl.csv", "radius"),
         "empirical u-NMPC N = 12": ("u-nmpc-N12/rays-empirical/empirical/rays-cl.csv", "radius"),
-        "flight X_f": ("flight-nmpc-t/rays/X_N/rays.csv", "Xf_radius"),
-        "flight X_N (N = 8)": ("flight-nmpc-t/rays/X_N/rays.csv", "radius"),
-        "flight certified (N = 24)": ("flight-u-nmpc/rays-certified/certified/rays-certified.csv", "radius"),
-        "flight empirical u-NMPC (N = 24)": ("flight-u-nmpc/rays-empirical/empirical/rays-cl.csv", "radius"),
+        f"flight X_f ({frays_t})": ("flight-nmpc-t/rays/X_N/rays.csv", "Xf_radius"),
+        f"flight X_N ({frays_t})": ("flight-nmpc-t/rays/X_N/rays.csv", "radius"),
+        f"flight certified ({fcert})": ("flight-u-nmpc/rays-certified/certified/rays-certified.csv", "radius"),
+        f"flight empirical u-NMPC ({femp})": ("flight-u-nmpc/rays-empirical/empirical/rays-cl.csv", "radius"),
     }
     n = 0
     loaded = {}
@@ -170,8 +184,8 @@ def main() -> None:
              ("certified N = 12 (Table IV)", "empirical u-NMPC N = 12"),
              ("certified N = 153 (paper's bound)", "empirical u-NMPC N = 10"),
              ("X_N (Sc. 1, N = 5)", "u_loc (Sc. 4)"), ("X_f (Sc. 1)", "X_N (Sc. 1, N = 5)"),
-             ("flight certified (N = 24)", "flight empirical u-NMPC (N = 24)"), ("flight X_f", "flight X_N (N = 8)"),
-             ("flight X_N (N = 8)", "X_N (Sc. 1, N = 5)")]
+             (f"flight certified ({fcert})", f"flight empirical u-NMPC ({femp})"),
+             (f"flight X_f ({frays_t})", f"flight X_N ({frays_t})"), (f"flight X_N ({frays_t})", "X_N (Sc. 1, N = 5)")]
     lines += ["", "## Ratios of ray radii, direction by direction (directions where both were run)", "",
               "| ratio | directions | median | min | max |", "|---|---|---|---|---|"]
     for num, den in pairs:
