@@ -14,6 +14,7 @@ import pytest
 
 pytest.importorskip("rotorpy")
 
+from clitools import sigint_is_not_ignored  # noqa: F401  (a fixture: Ctrl-C reaches Python in a background run)
 from thrust_nmpc.cli import main
 from thrust_nmpc.crazyflie import conventions as cv
 from thrust_nmpc.crazyflie.config import load_crazyflie_config
@@ -171,7 +172,7 @@ def test_one_flight_on_the_wall_clock_with_a_solve_overrun(flight_setup):
 
 
 # ---------------------------------------------------------------- the command line
-def test_ctrl_c_lands_and_exits_130(tmp_path, capsys, monkeypatch, flight_setup):
+def test_ctrl_c_lands_and_exits_130(tmp_path, capsys, monkeypatch, flight_setup, sigint_is_not_ignored):
     from thrust_nmpc.station import flight
     out = tmp_path / "fly"
     nmpc = flight._Flight.nmpc
