@@ -109,9 +109,10 @@ def estimator_settings(data: dict | None) -> dict:
 
 def disturbance_levels(settings: dict) -> tuple[float, float, float]:
     """The random-walk levels of the bias (d_x, d_y, d_z) per sample: ``disturbance_std`` for the
-    horizontal axes, ``disturbance_std_z`` for the vertical one (rotation about z keeps them)."""
+    horizontal axes, ``disturbance_std_z`` for the vertical one (rotation about z keeps them);
+    ``settings`` as :func:`estimator_settings` returns them."""
     h = settings["disturbance_std"]
-    return h, h, settings.get("disturbance_std_z") or h
+    return h, h, settings["disturbance_std_z"]
 
 
 def axis_gain(dt: float, settings: dict, axis: int = 0) -> np.ndarray:

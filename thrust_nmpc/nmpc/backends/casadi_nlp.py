@@ -144,9 +144,7 @@ class CasadiNLP:
         syms = [ca.SX.sym(f"w{k}") for k in range(len(order))]
         symbols = {id(v): s for v, s in zip(order, syms)}
         params: dict = {}
-        conv = _ToCasadi(symbols, params)
-
-        cx = conv
+        cx = _ToCasadi(symbols, params)
 
         obj = next(model.component_data_objects(pyo.Objective, active=True))
         f = cx(obj.expr)
