@@ -5,6 +5,7 @@ plant's own values (and a log one row late is detected), nonsense fits are refus
 identify`` prints/writes the [inner_loop] snippet and the files to fly, and bad logs (fuzzed)
 exit 2 with one line."""
 import math
+from pathlib import Path
 import tomllib
 
 import numpy as np
@@ -298,6 +299,40 @@ def test_identify_writes_files_that_fly(closed_loop_log, tmp_path, capsys):
     assert load_scenario(files["scenarios"][0])[0].design.spec.loop.tau_roll == pytest.approx(0.13, rel=1e-3)
 
 
+@pytest.mark.parametrize("dead_time", [0.0, 0.02])
+def test_a_loop_three_times_slower_gets_a_larger_kappa_and_flies(tmp_path, dead_time):
+    """A roll/pitch loop of τ = 0.37 s (rotorpy's kd_att × 2; the packaged files' model has 0.13 s):
+    the file's κ = 6 leaves μ <= 0 for it (checked here independently), so --write raises κ to the
+    first of 2κ, 4κ, 8κ that certifies and says so in the file; with a 20 ms dead time no κ
+    certifies the dead-time model, and the fit without dead time is written with a note.  The
+    identified NMPC-t flies that plant to within 5 % of ‖p(0)‖ by 2.5 s (the issue's target)."""
+    from thrust_nmpc.errors import CertificateError
+    from thrust_nmpc.io import load_scenario
+    from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
+    ps = PlantSettings(tau_roll=0.37, tau_pitch=0.37, tau_thrust=0.1, delay_steps=1, delay_attitude=dead_time)
+    log = run_closed_loop(load_scenario("4")[0], [0.1, 0.15, -0.1, 0.0, 0.0, 0.0], RunOptions(steps=40, plant=ps)).log
+    files = write_identified(identify_log(log), tmp_path / "id", scenarios=["experiment-nmpc-t"])
+    out = Path(files["scenarios"][0])
+    assert files["kappas"] == {str(out): 12.0}
+    text = out.read_text()
+    assert "kappa = 12.0" in text and "the file's κ = 6 is not certified" in text
+    sc = load_scenario(out)[0]
+    assert sc.design.spec.kappa == 12.0
+    loop = sc.design.spec.loop
+    if dead_time:
+        assert loop.delay_attitude == 0.0 and loop.tau_roll == pytest.approx(0.395, abs=0.005)   # τ takes L in
+        assert any("cannot be certified with the fitted dead times" in n for n in files["notes"])
+    else:
+        assert loop.tau_roll == pytest.approx(0.37, rel=1e-3)
+    six = tmp_path / "six.toml"                        # the same file at the packaged κ: refused
+    six.write_text(text.replace("kappa = 12.0", "kappa = 6.0"))
+    with pytest.raises(CertificateError, match="μ = .* <= 0"):
+        load_scenario(six)
+    r = run_closed_loop(sc, options=RunOptions(steps=40, plant=ps))
+    p = np.linalg.norm(r.states[:, :3], axis=1)
+    assert r.completed and p[25:].max() <= 0.05 * p[0]
+
+
 # ---------------------------------------------------------------- fuzzed CSV logs: exit 0, 1 or 2, one line
 _CELL = st.one_of(st.floats(-1e3, 1e3, allow_nan=False), st.just(""), st.just("nan"), st.just("inf"), st.just("abc"),
                   st.integers(-5, 5))
@@ -351,10 +386,12 @@ def test_identify_then_fly_on_a_rotorpy_variant(tmp_path, vehicle):
     plant = PlantSettings(kind="rotorpy", rotorpy_params=variant, delay_steps=1)
     log = run_closed_loop(load_scenario("4")[0], [0.1, 0.15, -0.1, 0.0, 0.0, 0.0], RunOptions(steps=30, plant=plant)).log
     report = identify_log(log)
-    # the packaged u-NMPC's relaxed-DP certificate does not hold for this slow loop with the file's tuning
-    # (docs/flight-certificates.md §4): a clear refusal; NMPC-t's terminal ingredients do
-    with pytest.raises(ParameterError, match="cannot be certified as the file is tuned"):
-        write_identified(report, tmp_path / "u", scenarios=["experiment-u-nmpc"], source="rotorpy kp/kd x 0.5")
+    # the packaged u-NMPC's relaxed-DP certificate does not hold for this slow loop's dead-time model with
+    # the file's tuning (docs/flight-certificates.md §4): the fit without dead time is written, and says so
+    u = write_identified(report, tmp_path / "u", scenarios=["experiment-u-nmpc"], source="rotorpy kp/kd x 0.5")
+    assert any("cannot be certified with the fitted dead times" in n for n in u["notes"])
+    u_loop = load_scenario(u["scenarios"][0])[0].design.spec.loop
+    assert u_loop.delay_attitude == 0.0 and u_loop.tau_roll > report.axes["roll"].first_delay.tau
     files = write_identified(report, tmp_path, scenarios=["experiment-nmpc-t"], source="rotorpy kp/kd x 0.5")
     measured = step_response_times(Cell("rotorpy", "kp_att & kd_att", 0.5, "", {"rotorpy_params": variant}), vehicle)
     loop = load_scenario(files["scenarios"][0])[0].design.spec.loop

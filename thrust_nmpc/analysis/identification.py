@@ -724,6 +724,40 @@ def _horizon(path: Path, text, max_factor: int = 3) -> tuple[int | None, str]:
                          f"{max_factor * N}; the identified inner loop may be too slow for this design")
 
 
+#: the factors of the file's κ that :func:`_kappa` tries, in order (NMPC-t's P = κ P_lqr)
+KAPPA_FACTORS = (2, 4, 8)
+
+
+def _kappa(path: Path, text, design: dict) -> tuple[float | None, str]:
+    """The terminal-cost factor to write for the identified design of the scenario file ``path``
+    (``text(extra_lines)`` its text with lines added to ``[design]``, ``design`` its resolved
+    ``[design]`` table): (None, "") when the file certifies as it is; for NMPC-t whose certificate
+    fails with the file's κ (a slower identified loop leaves the linear decrease margin μ of
+    P = κ P_lqr at or below 0, ``docs/flight-certificates.md``), the first of κ · 2, 4, 8
+    (:data:`KAPPA_FACTORS`) that certifies.  The first CertificateError is raised again when none
+    does, or for u-NMPC (no terminal cost: its κ sets the certified horizon, not P)."""
+    from ..errors import CertificateError
+    from ..io.scenario_files import load_scenario
+    try:
+        load_scenario(path)
+        return None, ""
+    except CertificateError as exc:
+        kappa = design.get("kappa")
+        if design.get("scheme") != "nmpc-t" or not isinstance(kappa, (int, float)):
+            raise
+        first = exc
+    for factor in KAPPA_FACTORS:
+        k = float(kappa) * factor
+        path.write_text(text([f"kappa = {_toml_value(k)}"]))
+        try:
+            load_scenario(path)
+        except CertificateError:
+            continue
+        return k, (f"kappa = {k:g}: the file's κ = {float(kappa):g} is not certified with the identified model "
+                   f"({first}); the first of {', '.join(f'{f}κ' for f in KAPPA_FACTORS)} that is")
+    raise first
+
+
 def _rate_state_weights(Q, values: dict, report: "IdentificationReport") -> list[str]:
     """The design's ``Q`` extended to a second-order model's roll/pitch rate states (the layout of
     :class:`~thrust_nmpc.model.inner_loop.Layout`: p, v, φ, θ, [T], φ̇, θ̇), as TOML lines; [] when
@@ -752,24 +786,41 @@ def _rate_state_weights(Q, values: dict, report: "IdentificationReport") -> list
 def write_identified(report: IdentificationReport, folder, scenarios=("experiment-nmpc-t", "experiment-u-nmpc"),
                      vehicle=None, source: str = "", accepted: set | None = None, min_r2: float = MIN_R2,
                      adapt_horizon: bool = True) -> dict:
-    """:func:`_write_identified`; when the designs cannot be certified with the second-order model
-    the log supports (a CertificateError: the files' tuning was made for a first-order loop), the
-    first-order fit is written instead, with a note that says why and what to re-tune."""
+    """:func:`_write_identified`; when the designs cannot be certified with the model the log supports
+    (a CertificateError, at every κ that :func:`_kappa` tries: the files' tuning was made for a
+    first-order loop without dead time), a simpler fit is written instead, in this order: the
+    first-order fit for a second-order model, then the fit without dead time (its τ takes the dead
+    time in) — each with a note that says why and what to re-tune.  When none can be certified:
+    a ParameterError that gives the first certificate's failure."""
     from ..errors import CertificateError
+    if accepted is None:
+        from ..model.inner_loop import InnerLoop
+        accepted = {f.name for f in fields(InnerLoop)}
+    values = report.inner_loop(accepted, min_r2)[0]
+    simpler = []                                      # (keys left out, what they model, what is written)
+    if "order" in accepted and values.get("order", 1) == 2:
+        simpler.append(({"order"}, "the second-order model the log supports", "the first-order fit is written; "
+                         "re-tune the design to fly the second-order model"))
+    if accepted & {"delay_attitude", "delay_thrust"}:
+        simpler.append(({"delay_attitude", "delay_thrust"}, "the fitted dead times",
+                        "the fit without dead time is written (its time constant takes the dead time in)"))
     try:
         return _write_identified(report, folder, scenarios, vehicle, source, accepted, min_r2, adapt_horizon)
     except CertificateError as exc:
-        if accepted is None:
-            from ..model.inner_loop import InnerLoop
-            accepted = {f.name for f in fields(InnerLoop)}
-        if "order" not in accepted or report.inner_loop(accepted, min_r2)[0].get("order", 1) != 2:
-            raise ParameterError(f"the identified design cannot be certified as the file is tuned: {exc}") from None
-        first = _write_identified(report, folder, scenarios, vehicle, source, accepted - {"order"}, min_r2,
-                                  adapt_horizon, extra_notes=(
-                                      f"the designs cannot be certified with the second-order model the log supports "
-                                      f"({exc}): the first-order fit is written; re-tune the design to fly the "
-                                      "second-order model",))
-        return first
+        first = exc
+    notes: tuple[str, ...] = ()
+    for keys, what, written in simpler:
+        reduced = accepted - keys
+        if report.inner_loop(reduced, min_r2)[0] == report.inner_loop(accepted, min_r2)[0]:
+            continue                                  # nothing of that kind was fitted: the same file again
+        accepted = reduced
+        notes = (*notes, f"the designs cannot be certified with {what} ({first}): {written}")
+        try:
+            return _write_identified(report, folder, scenarios, vehicle, source, accepted, min_r2,
+                                     adapt_horizon, extra_notes=notes)
+        except CertificateError:
+            continue
+    raise ParameterError(f"the identified design cannot be certified as the file is tuned: {first}") from None
 
 
 def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, source, accepted, min_r2,
@@ -780,11 +831,13 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
     (``<name>.toml``: the scenario as its ``base``, its design's vehicle replaced, the design's own
     ``[inner_loop]`` overrides replaced too when it has some).  With ``adapt_horizon`` the horizon
     follows the file's own rule for the identified model (:func:`_horizon`: u-NMPC its certified
-    N_min when longer, NMPC-t the shortest N whose first step from x0 solves).  Dead times are
+    N_min when longer, NMPC-t the shortest N whose first step from x0 solves); an NMPC-t design
+    whose certificate fails with the file's κ for the identified loop gets the first larger κ that
+    certifies (:func:`_kappa`), with a comment in the file.  Dead times are
     written only when every design has a ``rate_weight`` (a dead time makes the previous set-point
     a state of the prediction model, which the certificate weighs through the rate cost).  Every
     file is loaded back (certified).  Returns ``{"vehicle": path, "scenarios": [paths], "inner_loop":
-    values, "horizons": {...}, "notes": [...]}``."""
+    values, "horizons": {...}, "kappas": {...}, "notes": [...]}``."""
     from ..io.designs import load_vehicle
     from ..io.resources import locate
     from ..io.scenario_files import load_scenario, scenario_path
@@ -831,7 +884,7 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
     vpath = folder / "vehicle.toml"
     vpath.write_text("\n".join(body) + "\n")
     load_vehicle(vpath)
-    written, horizons = [], {}
+    written, horizons, kappas = [], {}, {}
     for p, t in zip(paths, tables):
         lines = [f"# written by thrust-nmpc identify{(' from ' + source) if source else ''}: {p.name} flown with the "
                  f"identified inner loop of {vpath.name}", f"base = {_toml_value(str(p))}",
@@ -845,15 +898,24 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
         def text(extra=()):
             return "\n".join([*lines, "[design]", *design, *extra, *own]) + "\n"
         out.write_text(text())
+        k, why_k = _kappa(out, text, t.get("design", {}))
+        kappa_lines = [] if k is None else [f"# {why_k}", f"kappa = {_toml_value(k)}"]
+        if k is not None:
+            kappas[str(out)] = k
+            notes.append(f"{out.name}: {why_k}")
+
+        def text_k(extra=(), text=text, kappa_lines=kappa_lines):
+            return text([*kappa_lines, *extra])
+        out.write_text(text_k())
         if adapt_horizon:
-            n, why = _horizon(out, text)
+            n, why = _horizon(out, text_k)
             if n is not None:
-                out.write_text(text([f"# {why}", f"N = {n}"]))
+                out.write_text(text_k([f"# {why}", f"N = {n}"]))
                 horizons[str(out)] = n
         load_scenario(out)
         written.append(str(out))
     return {"vehicle": str(vpath), "scenarios": written, "inner_loop": values, "horizons": horizons,
-            "notes": [*report.notes, *notes]}
+            "kappas": kappas, "notes": [*report.notes, *notes]}
 
 
 # ---------------------------------------------------------------- model-free step numbers

@@ -161,8 +161,9 @@ def run(args) -> int:
         if written:
             print(f"\nwritten: {written['vehicle']}")
             for s in written["scenarios"]:
-                n = written["horizons"].get(s)
-                print(f"written: {s}{f' (horizon N = {n} for the identified model)' if n else ''}    "
+                n, k = written["horizons"].get(s), written["kappas"].get(s)
+                said = ", ".join([*([f"horizon N = {n}"] if n else []), *([f"κ = {k:g}"] if k else [])])
+                print(f"written: {s}{f' ({said} for the identified model)' if said else ''}    "
                       f"fly it: thrust-nmpc run {s} --mode persistent")
     poor = [a for a, r in report.axes.items() if not any(
         math.isfinite(f.r2) and f.r2 >= args.min_r2 for f in (r.first, r.first_delay, r.second, r.second_delay))]
