@@ -304,8 +304,9 @@ def test_a_loop_three_times_slower_gets_a_larger_kappa_and_flies(tmp_path, dead_
     """A roll/pitch loop of τ = 0.37 s (rotorpy's kd_att × 2; the packaged files' model has 0.13 s):
     the file's κ = 6 leaves μ <= 0 for it (checked here independently), so --write raises κ to the
     first of 2κ, 4κ, 8κ that certifies and says so in the file; with a 20 ms dead time no κ
-    certifies the dead-time model, and the fit without dead time is written with a note.  The
-    identified NMPC-t flies that plant to within 5 % of ‖p(0)‖ by 2.5 s (the issue's target)."""
+    certifies the dead-time model, and the fit without dead time is written with a note.  The files
+    get the identified bias level (0.04) unless told otherwise.  The identified NMPC-t flies that
+    plant to within 5 % of ‖p(0)‖ by 2.5 s (the issue's target)."""
     from thrust_nmpc.errors import CertificateError
     from thrust_nmpc.io import load_scenario
     from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
@@ -328,9 +329,17 @@ def test_a_loop_three_times_slower_gets_a_larger_kappa_and_flies(tmp_path, dead_
     six.write_text(text.replace("kappa = 12.0", "kappa = 6.0"))
     with pytest.raises(CertificateError, match="μ = .* <= 0"):
         load_scenario(six)
+    # the bias level of identified files (the nominal file's 0.02 guards against an unknown loop)
+    assert sc.settings.estimator["disturbance_std"] == 0.04
+    assert sc.settings.estimator["attitude_std"] == load_scenario("experiment-nmpc-t")[0].settings.estimator["attitude_std"]
     r = run_closed_loop(sc, options=RunOptions(steps=40, plant=ps))
     p = np.linalg.norm(r.states[:, :3], axis=1)
     assert r.completed and p[25:].max() <= 0.05 * p[0]
+    if not dead_time:                                  # None keeps the file's estimator as it is
+        kept = write_identified(identify_log(log), tmp_path / "kept", scenarios=["experiment-nmpc-t"],
+                                disturbance_std=None)
+        assert "[settings]" not in Path(kept["scenarios"][0]).read_text()
+        assert load_scenario(kept["scenarios"][0])[0].settings.estimator["disturbance_std"] == 0.02
 
 
 # ---------------------------------------------------------------- fuzzed CSV logs: exit 0, 1 or 2, one line

@@ -724,6 +724,32 @@ def _horizon(path: Path, text, max_factor: int = 3) -> tuple[int | None, str]:
                          f"{max_factor * N}; the identified inner loop may be too slow for this design")
 
 
+#: the bias level (``estimator.disturbance_std``, per sample) of the identified files: the nominal
+#: files keep the bias slow (0.02) so that an inner loop they do not know does not ring through the
+#: integral action (docs/flight-robustness.md §8); with the loop identified that guard is not needed
+#: and a constant disturbance is followed in about 0.5 s instead of 1 s (§7 has the measured trade)
+IDENTIFIED_DISTURBANCE_STD = 0.04
+
+
+def _estimator_lines(settings: dict, level: float | None) -> tuple[list[str], str]:
+    """The ``[settings]`` lines of an identified file: its ``estimator`` table with
+    ``disturbance_std`` raised to ``level`` (kept when the file's is at least that, or ``level``
+    is None), and the note that says so ("" when nothing is written).  The whole table is written
+    (a ``base`` file's tables merge key by key, so ``estimator`` replaces the file's)."""
+    if level is None or not settings.get("offset_free", True):
+        return [], ""
+    from ..nmpc.estimator import estimator_settings
+    given = dict(settings.get("estimator") or {})
+    current = estimator_settings(given)["disturbance_std"]
+    if current >= level:
+        return [], ""
+    new = {**given, "disturbance_std": level}
+    table = "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in new.items()) + " }"
+    why = (f"estimator.disturbance_std = {level:g} (the file's {current:g}): with the inner loop identified the "
+           "bias may follow a constant disturbance faster (docs/flight-robustness.md §7-8)")
+    return ["[settings]", f"# {why}", f"estimator = {table}"], why
+
+
 #: the factors of the file's κ that :func:`_kappa` tries, in order (NMPC-t's P = κ P_lqr)
 KAPPA_FACTORS = (2, 4, 8)
 
@@ -785,14 +811,19 @@ def _rate_state_weights(Q, values: dict, report: "IdentificationReport") -> list
 
 def write_identified(report: IdentificationReport, folder, scenarios=("experiment-nmpc-t", "experiment-u-nmpc"),
                      vehicle=None, source: str = "", accepted: set | None = None, min_r2: float = MIN_R2,
-                     adapt_horizon: bool = True) -> dict:
+                     adapt_horizon: bool = True,
+                     disturbance_std: float | None = IDENTIFIED_DISTURBANCE_STD) -> dict:
     """:func:`_write_identified`; when the designs cannot be certified with the model the log supports
     (a CertificateError, at every κ that :func:`_kappa` tries: the files' tuning was made for a
     first-order loop without dead time), a simpler fit is written instead, in this order: the
     first-order fit for a second-order model, then the fit without dead time (its τ takes the dead
     time in) — each with a note that says why and what to re-tune.  When none can be certified:
-    a ParameterError that gives the first certificate's failure."""
+    a ParameterError that gives the first certificate's failure.  ``disturbance_std``: the bias
+    level written into the files' estimator where theirs is lower (:data:`IDENTIFIED_DISTURBANCE_STD`;
+    None keeps the files')."""
     from ..errors import CertificateError
+    if disturbance_std is not None:
+        disturbance_std = checks.number("disturbance_std", disturbance_std, low=0.0, low_open=True)
     if accepted is None:
         from ..model.inner_loop import InnerLoop
         accepted = {f.name for f in fields(InnerLoop)}
@@ -805,7 +836,8 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
         simpler.append(({"delay_attitude", "delay_thrust"}, "the fitted dead times",
                         "the fit without dead time is written (its time constant takes the dead time in)"))
     try:
-        return _write_identified(report, folder, scenarios, vehicle, source, accepted, min_r2, adapt_horizon)
+        return _write_identified(report, folder, scenarios, vehicle, source, accepted, min_r2, adapt_horizon,
+                                 disturbance_std=disturbance_std)
     except CertificateError as exc:
         first = exc
     notes: tuple[str, ...] = ()
@@ -817,14 +849,14 @@ def write_identified(report: IdentificationReport, folder, scenarios=("experimen
         notes = (*notes, f"the designs cannot be certified with {what} ({first}): {written}")
         try:
             return _write_identified(report, folder, scenarios, vehicle, source, accepted, min_r2,
-                                     adapt_horizon, extra_notes=notes)
+                                     adapt_horizon, extra_notes=notes, disturbance_std=disturbance_std)
         except CertificateError:
             continue
     raise ParameterError(f"the identified design cannot be certified as the file is tuned: {first}") from None
 
 
 def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, source, accepted, min_r2,
-                      adapt_horizon, extra_notes=()) -> dict:
+                      adapt_horizon, extra_notes=(), disturbance_std: float | None = None) -> dict:
     """Write the files to fly with the identified inner loop into ``folder``: ``vehicle.toml`` (the
     scenarios' vehicle file, or ``vehicle``, as its ``base``, with the identified ``[inner_loop]``:
     :meth:`IdentificationReport.inner_loop`) and one scenario file per ``scenarios`` entry
@@ -833,7 +865,8 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
     follows the file's own rule for the identified model (:func:`_horizon`: u-NMPC its certified
     N_min when longer, NMPC-t the shortest N whose first step from x0 solves); an NMPC-t design
     whose certificate fails with the file's κ for the identified loop gets the first larger κ that
-    certifies (:func:`_kappa`), with a comment in the file.  Dead times are
+    certifies (:func:`_kappa`), with a comment in the file; the estimator's bias level is raised to
+    ``disturbance_std`` (:func:`_estimator_lines`).  Dead times are
     written only when every design has a ``rate_weight`` (a dead time makes the previous set-point
     a state of the prediction model, which the certificate weighs through the rate cost).  Every
     file is loaded back (certified).  Returns ``{"vehicle": path, "scenarios": [paths], "inner_loop":
@@ -895,8 +928,13 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
             if isinstance(t.get("design", {}).get("inner_loop"), dict) else []
         out = folder / f"{p.stem}.toml"
 
-        def text(extra=()):
-            return "\n".join([*lines, "[design]", *design, *extra, *own]) + "\n"
+        settings, why_s = _estimator_lines(t.get("settings", {}) | {"offset_free": t.get("design", {}).get(
+            "offset_free", True)}, disturbance_std)
+        if why_s:
+            notes.append(f"{out.name}: {why_s}")
+
+        def text(extra=(), settings=settings):
+            return "\n".join([*lines, *settings, "[design]", *design, *extra, *own]) + "\n"
         out.write_text(text())
         k, why_k = _kappa(out, text, t.get("design", {}))
         kappa_lines = [] if k is None else [f"# {why_k}", f"kappa = {_toml_value(k)}"]

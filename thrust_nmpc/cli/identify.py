@@ -69,6 +69,11 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", nargs="+", default=list(DEFAULT_SCENARIOS), metavar="FILE",
                    help="controller (scenario) files to re-target with --write (default: experiment-nmpc-t "
                         "experiment-u-nmpc)")
+    p.add_argument("--disturbance-std", type=cli_type(number, "--disturbance-std", low=0.0, low_open=True),
+                   default=None, metavar="S",
+                   help="bias level (estimator.disturbance_std) of the files --write writes, where theirs is lower "
+                        "(default: identification.IDENTIFIED_DISTURBANCE_STD; the nominal files' slow bias guards "
+                        "against an unknown inner loop, docs/flight-robustness.md §7-8)")
     p.add_argument("--vehicle", default=None,
                    help="vehicle file the written vehicle starts from (default: the scenarios' vehicle)")
     p.add_argument("--json", action="store_true", help="print the fits as JSON instead of text")
@@ -145,7 +150,8 @@ def run(args) -> int:
     written = None
     if args.write:
         written = write_identified(report, args.write, scenarios=args.scenario, vehicle=args.vehicle,
-                                   source=Path(args.log).name, min_r2=args.min_r2)
+                                   source=Path(args.log).name, min_r2=args.min_r2,
+                                   **({} if args.disturbance_std is None else {"disturbance_std": args.disturbance_std}))
     values, _ = report.inner_loop(min_r2=args.min_r2)
     if args.json:
         print(json_text({"sample_s": report.sample_s, "samples": report.samples, "notes": list(report.notes),
