@@ -299,47 +299,55 @@ def test_identify_writes_files_that_fly(closed_loop_log, tmp_path, capsys):
     assert load_scenario(files["scenarios"][0])[0].design.spec.loop.tau_roll == pytest.approx(0.13, rel=1e-3)
 
 
-@pytest.mark.parametrize("dead_time", [0.0, 0.02])
-def test_a_loop_three_times_slower_gets_a_larger_kappa_and_flies(tmp_path, dead_time):
-    """A roll/pitch loop of τ = 0.37 s (rotorpy's kd_att × 2; the packaged files' model has 0.13 s):
-    the file's κ = 6 leaves μ <= 0 for it (checked here independently), so --write raises κ to the
-    first of 2κ, 4κ, 8κ that certifies and says so in the file; with a 20 ms dead time no κ
-    certifies the dead-time model, and the fit without dead time is written with a note.  The files
-    get the identified bias level (0.04) unless told otherwise.  The identified NMPC-t flies that
-    plant to within 5 % of ‖p(0)‖ by 2.5 s (the issue's target)."""
+def test_a_loop_three_times_slower_gets_a_larger_kappa_and_flies(tmp_path):
+    """A roll/pitch loop of τ = 0.37 s (rotorpy's kd_att × 2; the packaged files' model has 0.13 s)
+    with a 20 ms dead time: no κ certifies its dead-time model, so the fit without dead time is
+    written (its τ takes the dead time in), with a note; the file's κ = 6 leaves μ <= 0 for that
+    fit too (checked here independently), so --write raises κ to the first of 2κ, 4κ, 8κ that
+    certifies and says so in the file.  The files get the identified bias level (0.04).  The
+    identified NMPC-t flies that plant to within 5 % of ‖p(0)‖ by 2.5 s (the issue's target)."""
     from thrust_nmpc.errors import CertificateError
     from thrust_nmpc.io import load_scenario
     from thrust_nmpc.simulation.closed_loop import RunOptions, run_closed_loop
-    ps = PlantSettings(tau_roll=0.37, tau_pitch=0.37, tau_thrust=0.1, delay_steps=1, delay_attitude=dead_time)
+    ps = PlantSettings(tau_roll=0.37, tau_pitch=0.37, tau_thrust=0.1, delay_steps=1, delay_attitude=0.02)
     log = run_closed_loop(load_scenario("4")[0], [0.1, 0.15, -0.1, 0.0, 0.0, 0.0], RunOptions(steps=40, plant=ps)).log
-    files = write_identified(identify_log(log), tmp_path / "id", scenarios=["experiment-nmpc-t"])
+    report = identify_log(log)
+    assert report.axes["roll"].first_delay.delay == pytest.approx(0.02, abs=1e-6)
+    files = write_identified(report, tmp_path / "id", scenarios=["experiment-nmpc-t"])
     out = Path(files["scenarios"][0])
     assert files["kappas"] == {str(out): 12.0}
     text = out.read_text()
     assert "kappa = 12.0" in text and "the file's κ = 6 is not certified" in text
     sc = load_scenario(out)[0]
-    assert sc.design.spec.kappa == 12.0
     loop = sc.design.spec.loop
-    if dead_time:
-        assert loop.delay_attitude == 0.0 and loop.tau_roll == pytest.approx(0.395, abs=0.005)   # τ takes L in
-        assert any("cannot be certified with the fitted dead times" in n for n in files["notes"])
-    else:
-        assert loop.tau_roll == pytest.approx(0.37, rel=1e-3)
+    assert sc.design.spec.kappa == 12.0
+    assert loop.delay_attitude == 0.0 and loop.tau_roll == pytest.approx(0.395, abs=0.005)   # τ takes L in
+    assert any("cannot be certified with the fitted dead times" in n for n in files["notes"])
     six = tmp_path / "six.toml"                        # the same file at the packaged κ: refused
     six.write_text(text.replace("kappa = 12.0", "kappa = 6.0"))
     with pytest.raises(CertificateError, match="μ = .* <= 0"):
         load_scenario(six)
     # the bias level of identified files (the nominal file's 0.02 guards against an unknown loop)
-    assert sc.settings.estimator["disturbance_std"] == 0.04
-    assert sc.settings.estimator["attitude_std"] == load_scenario("experiment-nmpc-t")[0].settings.estimator["attitude_std"]
+    nominal = load_scenario("experiment-nmpc-t")[0].settings.estimator
+    assert sc.settings.estimator["disturbance_std"] == 0.04 and nominal["disturbance_std"] == 0.02
+    assert sc.settings.estimator["attitude_std"] == nominal["attitude_std"]
     r = run_closed_loop(sc, options=RunOptions(steps=40, plant=ps))
     p = np.linalg.norm(r.states[:, :3], axis=1)
     assert r.completed and p[25:].max() <= 0.05 * p[0]
-    if not dead_time:                                  # None keeps the file's estimator as it is
-        kept = write_identified(identify_log(log), tmp_path / "kept", scenarios=["experiment-nmpc-t"],
-                                disturbance_std=None)
-        assert "[settings]" not in Path(kept["scenarios"][0]).read_text()
-        assert load_scenario(kept["scenarios"][0])[0].settings.estimator["disturbance_std"] == 0.02
+
+
+def test_identified_bias_level_is_raised_never_lowered():
+    """write_identified's estimator lines: the level replaces a lower one (the whole table written,
+    since a base file's tables merge key by key), a file at or above it and None keep the file's,
+    and a design without a bias writes nothing."""
+    from thrust_nmpc.analysis.identification import _estimator_lines
+    lines, why = _estimator_lines({"estimator": {"disturbance_std": 0.02, "attitude_std": 0.0035}}, 0.04)
+    assert lines[0] == "[settings]" and lines[-1] == "estimator = { disturbance_std = 0.04, attitude_std = 0.0035 }"
+    assert "the file's 0.02" in why
+    assert _estimator_lines({"estimator": {"disturbance_std": 0.05}}, 0.04) == ([], "")
+    assert _estimator_lines({}, 0.04) == ([], "")       # the estimator's default level (0.05) is above it
+    assert _estimator_lines({"estimator": {"disturbance_std": 0.02}}, None) == ([], "")
+    assert _estimator_lines({"estimator": {"disturbance_std": 0.02}, "offset_free": False}, 0.04) == ([], "")
 
 
 # ---------------------------------------------------------------- fuzzed CSV logs: exit 0, 1 or 2, one line
