@@ -55,3 +55,19 @@ def test_multistart_finds_lower_minima():
     assert tries1[0].success and tries1[0].value == pytest.approx(1.4324956, abs=1e-6)    # the cold start's
     assert best1.value == pytest.approx(1.4324413, abs=2e-6)
     assert best1.value < tries1[0].value - 5e-5
+
+
+def test_no_restarts_no_proof_inside_the_step(monkeypatch):
+    """NMPC-t (Scenario 1) from y = 5 m, outside its feasible set: with restarts the reachability
+    proof decides that no restart can help and the message says why; with restarts = 0 (the flight
+    files' real-time setting) the proof, which decides nothing then, is not computed (on the flight
+    model it takes 0.6 s or more, beyond the 100 ms step) and the message says so."""
+    from thrust_nmpc.nmpc import solver as solver_module
+    pr = NMPCProblem(load_scenario("1")[0].design)
+    far = [0, 5, 0, 0, 0, 0]
+    r = NMPCSolver(pr, "cyipopt", {"max_iter": 60}, restarts=1).solve(far, 0.0)
+    assert not r.success and "outside the feasible set of NMPC-t for N = 5" in r.message
+    called = []
+    monkeypatch.setattr(solver_module, "infeasibility_certificate", lambda *a, **k: called.append(a))
+    r0 = NMPCSolver(pr, "cyipopt", {"max_iter": 60}, restarts=0).solve(far, 0.0)
+    assert not r0.success and not called and "feasibility not checked (restarts = 0" in r0.message

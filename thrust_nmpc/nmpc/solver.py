@@ -13,7 +13,10 @@ pitch: a symmetric start can sit on a saddle, see there); the first that succeed
 its ``iterations`` and times summed over the attempts and its ``message`` saying how many were
 needed.  For NMPC-t, a failed solve is first checked against the reachability bound of
 :mod:`.reachability`: when it proves the state outside the feasible set, no restart is tried and
-the message says so; otherwise the message says that no such proof exists.
+the message says so; otherwise the message says that no such proof exists.  With ``restarts = 0``
+(the real-time setting of the flight files) the proof decides nothing and is not computed: it
+takes 0.6 s or more on the flight model, longer than the 100 ms step in which the failure policy
+must act (the message says it was not checked).
 :meth:`NMPCSolver.solve_multistart` solves from the cold start and every perturbed start
 and keeps the lowest value (the horizon-certificate validation needs the global value).
 """
@@ -92,7 +95,9 @@ class NMPCSolver:
         if res.success:
             return res
         attempts, notes = [res], []
-        cert = infeasibility_certificate(self.problem, x, psi) if self.problem.terminal else None
+        cert = infeasibility_certificate(self.problem, x, psi) if self.problem.terminal and self.restarts else None
+        if self.problem.terminal and not self.restarts:
+            notes.append("feasibility not checked (restarts = 0: no proof is computed inside the step)")
         if cert is not None and cert.proven:       # no restart can help
             notes.append(f"the state is outside the feasible set of NMPC-t for N = {self.problem.N} and X_f: "
                          + cert.explain())
