@@ -341,13 +341,13 @@ def test_identified_bias_level_is_raised_never_lowered():
     since a base file's tables merge key by key), a file at or above it and None keep the file's,
     and a design without a bias writes nothing."""
     from thrust_nmpc.analysis.identification import _estimator_lines
-    lines, why = _estimator_lines({"estimator": {"disturbance_std": 0.02, "attitude_std": 0.0035}}, 0.04)
+    lines, why = _estimator_lines({"settings": {"estimator": {"disturbance_std": 0.02, "attitude_std": 0.0035}}}, 0.04)
     assert lines[0] == "[settings]" and lines[-1] == "estimator = { disturbance_std = 0.04, attitude_std = 0.0035 }"
     assert "the file's 0.02" in why
-    assert _estimator_lines({"estimator": {"disturbance_std": 0.05}}, 0.04) == ([], "")
+    assert _estimator_lines({"settings": {"estimator": {"disturbance_std": 0.05}}}, 0.04) == ([], "")
     assert _estimator_lines({}, 0.04) == ([], "")       # the estimator's default level (0.05) is above it
-    assert _estimator_lines({"estimator": {"disturbance_std": 0.02}}, None) == ([], "")
-    assert _estimator_lines({"estimator": {"disturbance_std": 0.02}, "offset_free": False}, 0.04) == ([], "")
+    assert _estimator_lines({"settings": {"estimator": {"disturbance_std": 0.02}}}, None) == ([], "")
+    assert _estimator_lines({"settings": {"estimator": {"disturbance_std": 0.02}}, "design": {"offset_free": False}}, 0.04) == ([], "")
 
 
 # ---------------------------------------------------------------- fuzzed CSV logs: exit 0, 1 or 2, one line

@@ -731,15 +731,16 @@ def _horizon(path: Path, text, max_factor: int = 3) -> tuple[int | None, str]:
 IDENTIFIED_DISTURBANCE_STD = 0.04
 
 
-def _estimator_lines(settings: dict, level: float | None) -> tuple[list[str], str]:
-    """The ``[settings]`` lines of an identified file: its ``estimator`` table with
-    ``disturbance_std`` raised to ``level`` (kept when the file's is at least that, or ``level``
-    is None), and the note that says so ("" when nothing is written).  The whole table is written
-    (a ``base`` file's tables merge key by key, so ``estimator`` replaces the file's)."""
-    if level is None or not settings.get("offset_free", True):
+def _estimator_lines(table: dict, level: float | None) -> tuple[list[str], str]:
+    """The ``[settings]`` lines of an identified file, from the scenario's resolved ``table``: its
+    ``estimator`` with ``disturbance_std`` raised to ``level`` (kept when the file's is at least
+    that, when ``level`` is None, or when the design carries no bias: ``offset_free = false``), and
+    the note that says so ("" when nothing is written).  The whole table is written (a ``base``
+    file's tables merge key by key, so ``estimator`` replaces the file's)."""
+    if level is None or not table.get("design", {}).get("offset_free", True):
         return [], ""
     from ..nmpc.estimator import estimator_settings
-    given = dict(settings.get("estimator") or {})
+    given = dict(table.get("settings", {}).get("estimator") or {})
     current = estimator_settings(given)["disturbance_std"]
     if current >= level:
         return [], ""
@@ -928,27 +929,24 @@ def _write_identified(report: IdentificationReport, folder, scenarios, vehicle, 
             if isinstance(t.get("design", {}).get("inner_loop"), dict) else []
         out = folder / f"{p.stem}.toml"
 
-        settings, why_s = _estimator_lines(t.get("settings", {}) | {"offset_free": t.get("design", {}).get(
-            "offset_free", True)}, disturbance_std)
+        settings, why_s = _estimator_lines(t, disturbance_std)
         if why_s:
             notes.append(f"{out.name}: {why_s}")
+        chosen: list[str] = []                        # [design] lines decided below (κ), kept by every text
 
-        def text(extra=(), settings=settings):
-            return "\n".join([*lines, *settings, "[design]", *design, *extra, *own]) + "\n"
+        def text(extra=(), settings=settings, chosen=chosen):
+            return "\n".join([*lines, *settings, "[design]", *design, *chosen, *extra, *own]) + "\n"
         out.write_text(text())
         k, why_k = _kappa(out, text, t.get("design", {}))
-        kappa_lines = [] if k is None else [f"# {why_k}", f"kappa = {_toml_value(k)}"]
         if k is not None:
+            chosen += [f"# {why_k}", f"kappa = {_toml_value(k)}"]
             kappas[str(out)] = k
             notes.append(f"{out.name}: {why_k}")
-
-        def text_k(extra=(), text=text, kappa_lines=kappa_lines):
-            return text([*kappa_lines, *extra])
-        out.write_text(text_k())
+            out.write_text(text())
         if adapt_horizon:
-            n, why = _horizon(out, text_k)
+            n, why = _horizon(out, text)
             if n is not None:
-                out.write_text(text_k([f"# {why}", f"N = {n}"]))
+                out.write_text(text([f"# {why}", f"N = {n}"]))
                 horizons[str(out)] = n
         load_scenario(out)
         written.append(str(out))

@@ -95,8 +95,10 @@ class NMPCSolver:
         if res.success:
             return res
         attempts, notes = [res], []
-        cert = infeasibility_certificate(self.problem, x, psi) if self.problem.terminal and self.restarts else None
-        if self.problem.terminal and not self.restarts:
+        cert = None
+        if self.problem.terminal and self.restarts:
+            cert = infeasibility_certificate(self.problem, x, psi)
+        elif self.problem.terminal:
             notes.append("feasibility not checked (restarts = 0: no proof is computed inside the step)")
         if cert is not None and cert.proven:       # no restart can help
             notes.append(f"the state is outside the feasible set of NMPC-t for N = {self.problem.N} and X_f: "
